@@ -1,0 +1,11 @@
+find_package(benchmark REQUIRED)
+find_package(orocos_kdl REQUIRED)
+
+# Benchmarks run duet and KDL side by side in one binary on the same inputs.
+add_library(duet_bench_support INTERFACE)
+target_link_libraries(duet_bench_support INTERFACE duet::duet benchmark::benchmark ${orocos_kdl_LIBRARIES})
+target_include_directories(duet_bench_support INTERFACE ${orocos_kdl_INCLUDE_DIRS} ${PROJECT_SOURCE_DIR}/tests)
+target_compile_definitions(duet_bench_support INTERFACE DUET_ROBOTS_DIR="${DUET_ROBOTS_DIR}")
+
+add_executable(bench_kinematics bench_kinematics.cpp)
+target_link_libraries(bench_kinematics PRIVATE duet_bench_support)

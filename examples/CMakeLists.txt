@@ -1,0 +1,5 @@
+add_executable(01_forward_kinematics 01_forward_kinematics.cpp)
+target_link_libraries(01_forward_kinematics PRIVATE duet::duet)
+
+add_executable(duet-inspect duet_inspect.cpp)
+target_link_libraries(duet-inspect PRIVATE duet::duet)

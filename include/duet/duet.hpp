@@ -1,0 +1,18 @@
+#pragma once
+/// @file
+/// Umbrella header: all of duet.
+
+#include <duet/fwd.hpp>
+
+#include <duet/core/contract.hpp>
+
+#include <duet/model/chain.hpp>
+#include <duet/model/dual_arm.hpp>
+#include <duet/model/joint.hpp>
+#include <duet/model/model_error.hpp>
+#include <duet/model/urdf.hpp>
+
+#include <duet/kinematics/forward_kinematics.hpp>
+#include <duet/kinematics/jacobian.hpp>
+#include <duet/kinematics/kinematics_data.hpp>
+#include <duet/kinematics/manipulability.hpp>

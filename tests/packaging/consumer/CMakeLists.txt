@@ -1,0 +1,15 @@
+cmake_minimum_required(VERSION 3.25)
+project(duet_consumer LANGUAGES CXX)
+
+set(CONSUMER_DUET_SOURCE_DIR "" CACHE PATH "Use duet through add_subdirectory from here")
+if(CONSUMER_DUET_SOURCE_DIR)
+  add_subdirectory(${CONSUMER_DUET_SOURCE_DIR} duet)
+  set(robots "${CONSUMER_DUET_SOURCE_DIR}/examples/robots")
+else()
+  find_package(duet 0.1 REQUIRED)
+  set(robots "${duet_ROBOTS_DIR}")
+endif()
+
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE duet::duet)
+target_compile_definitions(consumer PRIVATE GEN3_URDF="${robots}/gen3.urdf")

@@ -1,0 +1,102 @@
+// The kinematics a control tick calls allocate nothing: a counting global
+// operator new, and Eigen's own malloc guard (EIGEN_RUNTIME_NO_MALLOC).
+// Its own binary, because it replaces the global allocator.
+
+#define EIGEN_RUNTIME_NO_MALLOC
+#include <atomic>
+#include <cstdlib>
+#include <new>
+#include <random>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include <duet/duet.hpp>
+
+#include "support/paths.hpp"
+#include "support/random_chain.hpp"
+#include "support/seed.hpp"
+
+namespace {
+std::atomic<long> g_allocations{0};
+}
+
+void* operator new(std::size_t size) {
+  ++g_allocations;
+  if (void* p = std::malloc(size ? size : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size) { return operator new(size); }
+void* operator new(std::size_t size, std::align_val_t align) {
+  ++g_allocations;
+  const std::size_t a = static_cast<std::size_t>(align);
+  if (void* p = std::aligned_alloc(a, (size + a - 1) / a * a)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size, std::align_val_t align) { return operator new(size, align); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+
+namespace {
+
+/// Allocations made by `work`, with Eigen's heap forbidden meanwhile.
+template <class F>
+long allocations_during(F&& work) {
+  Eigen::internal::set_is_malloc_allowed(false);
+  const long before = g_allocations.load();
+  work();
+  const long after = g_allocations.load();
+  Eigen::internal::set_is_malloc_allowed(true);
+  return after - before;
+}
+
+template <int N>
+void run_tick_kinematics(const duet::Chain<N>& chain, duet::KinematicsData<N>& data,
+                         const std::vector<typename duet::Chain<N>::JointVector>& qs, double& sink) {
+  for (const auto& q : qs) {
+    duet::compute_tool_jacobian(chain, data, q);
+    duet::tool_jacobian_in_tool_frame(data);
+    duet::update_link_frames(chain, data);
+    sink += duet::manipulability(data) + data.base_T_tool.translation().x();
+  }
+}
+
+}  // namespace
+
+TEST_CASE("The allocation counter sees allocations (negative control)", "[no-alloc]") {
+  CHECK(allocations_during([] { std::vector<int> v(100); (void)v; }) > 0);
+}
+
+TEST_CASE("Kinematics of a fixed-size chain allocate nothing", "[no-alloc]") {
+  std::mt19937_64 rng(duet::test::seed());
+  auto chain = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(chain);
+  duet::Gen3Data data(*chain);
+  std::vector<duet::Gen3Chain::JointVector> qs;
+  for (int i = 0; i < 100; ++i) qs.push_back(duet::test::random_configuration(*chain, rng));
+  double sink = 0;
+  CHECK(allocations_during([&] { run_tick_kinematics(*chain, data, qs, sink); }) == 0);
+  CHECK(std::isfinite(sink));
+}
+
+TEST_CASE("Kinematics of a dynamic-size chain allocate nothing after Data", "[no-alloc]") {
+  std::mt19937_64 rng(duet::test::seed());
+  for (int c = 0; c < 20; ++c) {
+    const auto random = duet::test::random_chain(rng, 2, 9);
+    CAPTURE(c, random.urdf);
+    auto chain = duet::UrdfDescription::from_string(random.urdf)->chain(random.base, random.tip);
+    REQUIRE(chain);
+    duet::DynamicData data(*chain);
+    std::vector<Eigen::VectorXd> qs;
+    for (int i = 0; i < 20; ++i) qs.push_back(duet::test::random_configuration(*chain, rng));
+    double sink = 0;
+    CHECK(allocations_during([&] { run_tick_kinematics(*chain, data, qs, sink); }) == 0);
+    CHECK(std::isfinite(sink));
+  }
+}
