@@ -100,6 +100,11 @@ TEST_CASE("NaN and infinite values", "[urdf][errors]") {
   const auto huge = chain_error(replace(kValid, R"(velocity="1.0")", R"(velocity="1e999")"));
   CHECK(huge.code == duet::ModelErrorCode::not_finite);
 
+  // Finite but absurd (found by the fuzzer: it overflowed forward kinematics).
+  const auto absurd = chain_error(replace(kValid, R"(xyz="0.3 0 0")", R"(xyz="0.3 -0.1e308 0")"));
+  CHECK(absurd.code == duet::ModelErrorCode::out_of_range);
+  CHECK_THAT(absurd.element, Catch::Contains("joint 'elbow' <origin>"));
+
   const auto word = chain_error(replace(kValid, R"(rpy="0 0 0")", R"(rpy="0 zero 0")"));
   CHECK(word.code == duet::ModelErrorCode::not_finite);
 

@@ -55,8 +55,10 @@ inline Eigen::Matrix3d rotation_z_to(const Eigen::Vector3d& axis) {
   return Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), axis).toRotationMatrix();
 }
 
+/// Finite, no offset beyond 1e6 m (which would overflow kinematics), and
+/// an orthonormal rotation with determinant +1.
 inline bool is_rigid(const Eigen::Isometry3d& T, double tolerance = 1e-9) {
-  if (!T.matrix().allFinite()) return false;
+  if (!T.matrix().allFinite() || T.translation().cwiseAbs().maxCoeff() > 1e6) return false;
   const Eigen::Matrix3d R = T.linear();
   return (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() < tolerance &&
          R.determinant() > 0.0;
@@ -98,6 +100,11 @@ inline std::expected<void, ModelError> validate_limits(const Segment& s) {
     return std::unexpected(ModelError{ModelErrorCode::not_finite, {},
                                       joint_element(s.joint_name),
                                       "velocity, effort and acceleration limits must be finite"});
+  for (const double v : {l.velocity, l.effort, l.acceleration.value_or(0.0),
+                         std::isfinite(l.lower) ? l.lower : 0.0, std::isfinite(l.upper) ? l.upper : 0.0})
+    if (std::abs(v) > 1e6)
+      return std::unexpected(ModelError{ModelErrorCode::out_of_range, {}, joint_element(s.joint_name),
+                                        "a limit exceeds 1e6 in magnitude"});
   if (!(l.velocity > 0.0))
     return fail("velocity limit " + number_text(l.velocity) + " must be positive");
   if (l.effort < 0.0) return fail("effort limit " + number_text(l.effort) + " is negative");

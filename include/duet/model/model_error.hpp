@@ -13,7 +13,8 @@ enum class ModelErrorCode {
   not_xml,            ///< the text is not well-formed XML
   not_urdf,           ///< well-formed XML, but not a URDF robot, or urdfdom rejected it
   missing_attribute,  ///< a required element or attribute is absent
-  not_finite,         ///< a number is NaN, infinite, out of range or not a number
+  not_finite,         ///< a number is NaN, infinite or not a number at all
+  out_of_range,       ///< a finite number too large for any robot (|x| > 1e6)
   invalid_limits,     ///< lower ≥ upper, velocity ≤ 0, negative effort or acceleration
   zero_axis,          ///< a moving joint's axis has (near) zero length
   duplicate_name,     ///< two links or two joints share a name
@@ -31,6 +32,7 @@ constexpr std::string_view to_string(ModelErrorCode code) noexcept {
     case ModelErrorCode::not_urdf: return "not a URDF robot";
     case ModelErrorCode::missing_attribute: return "missing attribute";
     case ModelErrorCode::not_finite: return "not a finite number";
+    case ModelErrorCode::out_of_range: return "out of range";
     case ModelErrorCode::invalid_limits: return "invalid limits";
     case ModelErrorCode::zero_axis: return "zero axis";
     case ModelErrorCode::duplicate_name: return "duplicate name";

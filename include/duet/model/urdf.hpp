@@ -33,6 +33,10 @@ namespace duet {
 
 namespace detail {
 
+/// No number in a robot description is larger than this (lengths [m],
+/// limits, masses); anything beyond is a typo or an attack.
+inline constexpr double max_plausible_magnitude = 1e6;
+
 /// Attributes that hold numbers, and how many each holds.
 inline int expected_number_count(std::string_view attribute) {
   static const std::map<std::string_view, int> counts = {
@@ -99,6 +103,12 @@ inline std::expected<void, ModelError> check_numbers(const TiXmlElement* element
       return std::unexpected(ModelError{ModelErrorCode::not_finite, file, describe(element),
                                         std::string("attribute '") + a->Name() + "' holds " +
                                             values.error() + ", not a finite number"});
+    // Finite is not enough: offsets of 1e300 m overflow forward kinematics.
+    for (const double v : *values)
+      if (std::abs(v) > max_plausible_magnitude)
+        return std::unexpected(ModelError{ModelErrorCode::out_of_range, file, describe(element),
+                                          std::string("attribute '") + a->Name() + "'=\"" + a->Value() +
+                                              "\" exceeds 1e6 in magnitude"});
     if (static_cast<int>(values->size()) != count)
       return std::unexpected(ModelError{
           ModelErrorCode::not_finite, file, describe(element),
