@@ -9,3 +9,6 @@ target_compile_definitions(duet_bench_support INTERFACE DUET_ROBOTS_DIR="${DUET_
 
 add_executable(bench_kinematics bench_kinematics.cpp)
 target_link_libraries(bench_kinematics PRIVATE duet_bench_support)
+
+add_executable(bench_ik bench_ik.cpp)
+target_link_libraries(bench_ik PRIVATE duet_bench_support)

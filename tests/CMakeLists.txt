@@ -21,6 +21,7 @@ endfunction()
 
 duet_add_test(test_model test_urdf_errors.cpp)
 duet_add_test(test_kinematics test_kinematics.cpp test_sincos.cpp)
+duet_add_test(test_ik test_ik.cpp test_resolved_rate.cpp)
 duet_add_test(test_no_alloc test_no_alloc.cpp)
 if(EXISTS "${DUET_KINOVA_REFERENCE_URDF}")
   duet_add_test(test_reference_gen3 test_reference_gen3.cpp)

@@ -100,3 +100,53 @@ TEST_CASE("Kinematics of a dynamic-size chain allocate nothing after Data", "[no
     CHECK(std::isfinite(sink));
   }
 }
+
+TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction", "[no-alloc][ik]") {
+  std::mt19937_64 rng(duet::test::seed());
+  auto chain = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(chain);
+  duet::IkConfig config;
+  config.joint_limit_null_space_gain = 0.5;  // the optional path too
+  duet::LevenbergMarquardt<7, duet::damping::Adaptive> ik(*chain, config);
+  duet::LevenbergMarquardt<7, duet::damping::Sugihara> ik_default(*chain);
+  duet::ResolvedRate<7> rrmc(*chain);
+  duet::Gen3Data data(*chain);
+  std::vector<Eigen::Isometry3d> targets;
+  std::vector<duet::Gen3Chain::JointVector> seeds;
+  for (int i = 0; i < 50; ++i) {
+    duet::Gen3Chain::JointVector q;
+    duet::detail::random_configuration(*chain, rng, q);
+    duet::forward_kinematics(*chain, data, q);
+    targets.push_back(data.base_T_tool);
+    duet::detail::random_configuration(*chain, rng, q);
+    seeds.push_back(q);
+  }
+  Eigen::Isometry3d unreachable = Eigen::Isometry3d::Identity();
+  unreachable.translation() << 3.0, 0.0, 0.0;
+  int converged = 0;
+  CHECK(allocations_during([&] {
+          for (std::size_t i = 0; i < targets.size(); ++i) {
+            converged += ik.solve(targets[i], seeds[i])->converged();
+            converged += ik_default.solve(targets[i], seeds[i])->converged();
+            auto step = rrmc.step(seeds[i], targets[i]);
+            converged += step && step->qd.allFinite();
+          }
+          converged -= ik_default.solve(unreachable, seeds[0])->converged();
+        }) == 0);
+  CHECK(converged == 150);
+
+  // The dynamic-size versions, after their constructors.
+  auto dynamic = duet::load_chain(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(dynamic);
+  duet::LevenbergMarquardt<Eigen::Dynamic> dynamic_ik(*dynamic, config);
+  duet::ResolvedRate<Eigen::Dynamic> dynamic_rrmc(*dynamic);
+  std::vector<Eigen::VectorXd> dynamic_seeds(seeds.begin(), seeds.end());
+  int dynamic_converged = 0;
+  CHECK(allocations_during([&] {
+          for (std::size_t i = 0; i < targets.size(); ++i) {
+            dynamic_converged += dynamic_ik.solve(targets[i], dynamic_seeds[i])->converged();
+            dynamic_converged += dynamic_rrmc.step(dynamic_seeds[i], targets[i]).has_value();
+          }
+        }) == 0);
+  CHECK(dynamic_converged == 100);
+}

@@ -5,6 +5,7 @@
 #include <duet/fwd.hpp>
 
 #include <duet/core/contract.hpp>
+#include <duet/core/input_error.hpp>
 
 #include <duet/model/chain.hpp>
 #include <duet/model/dual_arm.hpp>
@@ -16,3 +17,12 @@
 #include <duet/kinematics/jacobian.hpp>
 #include <duet/kinematics/kinematics_data.hpp>
 #include <duet/kinematics/manipulability.hpp>
+
+#include <duet/spatial/pose_error.hpp>
+#include <duet/spatial/so3.hpp>
+#include <duet/spatial/validation.hpp>
+
+#include <duet/ik/damping.hpp>
+#include <duet/ik/ik_concepts.hpp>
+#include <duet/ik/levenberg_marquardt.hpp>
+#include <duet/ik/resolved_rate.hpp>

@@ -195,6 +195,7 @@ class Chain {
 
     chain.last_T_tip_ = last_T_link;
     chain.last_T_tool_ = last_T_link;
+    chain.update_reach();
     const int n = static_cast<int>(chain.joints_.size());
     chain.q_min_.resize(n);
     chain.q_max_.resize(n);
@@ -216,6 +217,7 @@ class Chain {
     Chain copy = *this;
     copy.tip_T_tool_ = tip_T_tool;
     copy.last_T_tool_ = last_T_tip_ * tip_T_tool;
+    copy.update_reach();
     return copy;
   }
 
@@ -238,6 +240,12 @@ class Chain {
   /// Velocity limits [rad/s or m/s] (dim N).
   [[nodiscard]] const JointVector& qd_max() const noexcept { return qd_max_; }
 
+  /// An upper bound [m] on the distance from the first joint's origin to
+  /// the tool, at any q: turning about an axis through a point keeps the
+  /// distance to it, so the offsets after it (and the prismatic strokes) add
+  /// up to at most this. A target beyond it is out of reach.
+  [[nodiscard]] double reach() const noexcept { return reach_; }
+
   /// Aligned frame of joint i at q_i = 0, in the aligned frame of joint i-1
   /// (the base for i = 0). Used by the kinematics algorithms.
   [[nodiscard]] const Eigen::Isometry3d& prev_T_joint(int i) const noexcept {
@@ -248,6 +256,15 @@ class Chain {
 
  private:
   Chain() = default;
+
+  void update_reach() noexcept {
+    reach_ = last_T_tool_.translation().norm();
+    for (std::size_t i = 0; i < joints_.size(); ++i) {
+      if (i > 0) reach_ += prev_T_joint_[i].translation().norm();
+      if (joints_[i].type == JointType::prismatic)
+        reach_ += std::max(std::abs(joints_[i].limits.lower), std::abs(joints_[i].limits.upper));
+    }
+  }
 
   std::string base_link_;
   std::string tip_link_;
@@ -260,6 +277,7 @@ class Chain {
   JointVector q_min_;
   JointVector q_max_;
   JointVector qd_max_;
+  double reach_ = 0.0;
 };
 
 }  // namespace duet

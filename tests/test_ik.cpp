@@ -1,0 +1,290 @@
+// Position IK (Levenberg–Marquardt): every converged solution checked by an
+// independent FK (KDL) and against the limits, on the Gen3 and on seeded
+// random chains; near-singular and unreachable targets; bad input.
+
+#include <random>
+
+#include <catch2/catch.hpp>
+
+#include <duet/duet.hpp>
+
+#include "support/kdl_oracle.hpp"
+#include "support/paths.hpp"
+#include "support/random_chain.hpp"
+#include "support/seed.hpp"
+
+namespace {
+
+using Gen3Vector = duet::Gen3Chain::JointVector;
+
+duet::Gen3Chain gen3() {
+  auto chain = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(chain);
+  return *chain;
+}
+
+/// A converged result is within tolerance by KDL's FK and within limits.
+template <int N>
+void check_solution(const duet::Chain<N>& chain, KDL::ChainFkSolverPos_recursive& kdl_fk,
+                    const Eigen::Isometry3d& target, const duet::IkResult<N>& result) {
+  const Eigen::VectorXd q = result.q;
+  KDL::Frame reached;
+  REQUIRE(kdl_fk.JntToCart(duet::test::to_kdl(q), reached) >= 0);
+  const Eigen::Isometry3d base_T_reached = duet::test::to_eigen(reached);
+  CHECK((base_T_reached.translation() - target.translation()).norm() <= 1.01e-6);
+  CHECK(Eigen::AngleAxisd(base_T_reached.linear().transpose() * target.linear()).angle() <= 1.01e-6);
+  for (int i = 0; i < chain.dofs(); ++i) {
+    CHECK(q[i] >= chain.q_min()[i]);
+    CHECK(q[i] <= chain.q_max()[i]);
+  }
+}
+
+template <class Damping>
+void solve_random_gen3_targets(const char* name) {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
+  duet::LevenbergMarquardt<7, Damping> ik(chain);
+  duet::Gen3Data data(chain);
+  int converged = 0;
+  const int targets = 500;
+  for (int t = 0; t < targets; ++t) {
+    Gen3Vector q_target, q_seed;
+    duet::detail::random_configuration(chain, rng, q_target);
+    duet::detail::random_configuration(chain, rng, q_seed);
+    duet::forward_kinematics(chain, data, q_target);
+    CAPTURE(name, t, q_target.transpose(), q_seed.transpose());
+    auto result = ik.solve(data.base_T_tool, q_seed);
+    REQUIRE(result);
+    if (!result->converged()) continue;
+    ++converged;
+    check_solution(chain, kdl_fk, data.base_T_tool, *result);
+    // Continuous joints come back within half a turn of the seed.
+    for (int i : {0, 2, 4, 6}) CHECK(std::abs(result->q[i] - q_seed[i]) <= M_PI + 1e-12);
+  }
+  INFO(name << ": " << converged << " of " << targets);
+  CHECK(converged >= targets - 1);
+}
+
+}  // namespace
+
+TEST_CASE("IK converges on random Gen3 targets with every damping policy", "[ik]") {
+  solve_random_gen3_targets<duet::damping::Sugihara>("sugihara");
+  solve_random_gen3_targets<duet::damping::Chan>("chan");
+  solve_random_gen3_targets<duet::damping::Wampler>("wampler");
+  solve_random_gen3_targets<duet::damping::Adaptive>("adaptive");
+}
+
+TEST_CASE("IK converges on seeded random chains with asymmetric limits", "[ik][random]") {
+  std::mt19937_64 rng(duet::test::seed());
+  int converged = 0;
+  int attempts = 0;
+  for (int c = 0; c < 60; ++c) {
+    const auto random = duet::test::random_chain(rng);
+    CAPTURE(c, random.urdf);
+    auto chain = duet::UrdfDescription::from_string(random.urdf)->chain(random.base, random.tip);
+    REQUIRE(chain);
+    const KDL::Chain kdl = duet::test::kdl_chain_from_string(random.urdf, random.base, random.tip);
+    KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
+    duet::LevenbergMarquardt<Eigen::Dynamic> ik(*chain);
+    duet::DynamicData data(*chain);
+    for (int t = 0; t < 10; ++t) {
+      const Eigen::VectorXd q_target = duet::test::random_configuration(*chain, rng);
+      const Eigen::VectorXd q_seed = duet::test::random_configuration(*chain, rng);
+      duet::forward_kinematics(*chain, data, q_target);
+      auto result = ik.solve(data.base_T_tool, q_seed);
+      REQUIRE(result);
+      ++attempts;
+      if (!result->converged()) continue;
+      ++converged;
+      check_solution(*chain, kdl_fk, data.base_T_tool, *result);
+    }
+  }
+  INFO(converged << " of " << attempts);
+  CHECK(converged >= attempts * 99 / 100);
+}
+
+TEST_CASE("IK near singularities stays finite and converges", "[ik][singular]") {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
+  duet::LevenbergMarquardt<7> ik(chain);
+  duet::Gen3Data data(chain);
+  std::uniform_real_distribution<double> small(-0.03, 0.03);
+  int converged = 0;
+  for (int t = 0; t < 200; ++t) {
+    Gen3Vector q_target;
+    duet::detail::random_configuration(chain, rng, q_target);
+    // Elbow stretched (joint 4 ≈ 0) and/or wrist aligned (joint 6 ≈ 0).
+    if (t % 3 != 1) q_target[3] = small(rng);
+    if (t % 3 != 0) q_target[5] = small(rng);
+    Gen3Vector q_seed;
+    duet::detail::random_configuration(chain, rng, q_seed);
+    duet::forward_kinematics(chain, data, q_target);
+    CAPTURE(t, q_target.transpose());
+    auto result = ik.solve(data.base_T_tool, q_seed);
+    REQUIRE(result);
+    CHECK(result->q.allFinite());
+    if (!result->converged()) continue;
+    ++converged;
+    check_solution(chain, kdl_fk, data.base_T_tool, *result);
+  }
+  // Convergence at singular solutions is slow (the last digits come
+  // linearly), so a few may run out of the 5 ms.
+  CHECK(converged >= 196);
+}
+
+TEST_CASE("An unreachable target yields the nearest pose and says so", "[ik][unreachable]") {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  duet::IkConfig config;
+  config.weights << 1, 1, 1, 0, 0, 0;  // position only: the nearest point has a simple oracle
+  config.max_attempts = 20;
+  duet::LevenbergMarquardt<7> ik(chain, config);
+  duet::Gen3Data data(chain);
+  for (const Eigen::Vector3d p : {Eigen::Vector3d(1.5, 0.2, 0.4), Eigen::Vector3d(-0.3, 1.2, 1.5)}) {
+    Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+    target.translation() = p;
+    auto result = ik.solve(target, Gen3Vector::Zero());
+    REQUIRE(result);
+    CHECK_FALSE(result->converged());
+    CHECK(result->status == duet::IkStatus::unreachable);
+    CHECK(result->q.allFinite());
+    // Brute force: the closest of 200 000 random configurations.
+    double brute = std::numeric_limits<double>::infinity();
+    for (int s = 0; s < 200000; ++s) {
+      Gen3Vector q;
+      duet::detail::random_configuration(chain, rng, q);
+      duet::forward_kinematics(chain, data, q);
+      brute = std::min(brute, (data.base_T_tool.translation() - p).norm());
+    }
+    duet::forward_kinematics(chain, data, result->q);
+    const double reached = (data.base_T_tool.translation() - p).norm();
+    CAPTURE(p.transpose(), reached, brute);
+    CHECK(reached == Approx(result->position_error).margin(1e-12));
+    CHECK(reached <= brute + 1e-6);
+    CHECK(reached >= brute - 0.02);  // the samples are dense enough to be close
+  }
+}
+
+TEST_CASE("A full-pose target beyond the reach is declared unreachable quickly", "[ik][unreachable]") {
+  const auto chain = gen3();
+  duet::LevenbergMarquardt<7> ik(chain);
+  // The Gen3 with its gripper: about 1.03 m from joint 1 fully stretched up.
+  duet::Gen3Data data(chain);
+  duet::forward_kinematics(chain, data, Gen3Vector::Zero());
+  const double stretched = (data.base_T_tool.translation() - chain.prev_T_joint(0).translation()).norm();
+  CHECK(chain.reach() >= stretched);
+  CHECK(chain.reach() < stretched + 0.05);  // the offsets are nearly collinear when stretched
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  target.translation() << 3.0, 0.0, 0.0;
+  auto result = ik.solve(target, Gen3Vector::Zero());
+  REQUIRE(result);
+  CHECK(result->status == duet::IkStatus::unreachable);
+  CHECK(result->restarts < 8);
+  CHECK(result->q.allFinite());
+  // No pose is closer than the reach allows.
+  CHECK(result->position_error >= (target.translation() - chain.prev_T_joint(0).translation()).norm() - chain.reach());
+}
+
+TEST_CASE("IK collects several solutions and keeps the closest to the seed", "[ik]") {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  duet::IkConfig several;
+  several.solutions_to_compare = 6;
+  duet::LevenbergMarquardt<7> first_found(chain);
+  duet::LevenbergMarquardt<7> closest(chain, several);
+  duet::Gen3Data data(chain);
+  double total_first = 0, total_closest = 0;
+  for (int t = 0; t < 100; ++t) {
+    Gen3Vector q_target, q_seed;
+    duet::detail::random_configuration(chain, rng, q_target);
+    duet::detail::random_configuration(chain, rng, q_seed);
+    duet::forward_kinematics(chain, data, q_target);
+    auto a = first_found.solve(data.base_T_tool, q_seed);
+    auto b = closest.solve(data.base_T_tool, q_seed);
+    REQUIRE((a && b && a->converged() && b->converged()));
+    // The same generator finds the same first solution, so the closest of
+    // several is never farther.
+    CHECK((b->q - q_seed).norm() <= (a->q - q_seed).norm() + 1e-9);
+    total_first += (a->q - q_seed).norm();
+    total_closest += (b->q - q_seed).norm();
+  }
+  CHECK(total_closest < total_first);
+}
+
+TEST_CASE("The joint-limit null-space term moves solutions towards mid-range", "[ik]") {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  duet::IkConfig centred;
+  centred.joint_limit_null_space_gain = 2.0;
+  duet::LevenbergMarquardt<7> plain(chain);
+  duet::LevenbergMarquardt<7> with_term(chain, centred);
+  duet::Gen3Data data(chain);
+  auto limit_cost = [&](const Gen3Vector& q) {
+    double h = 0;
+    for (int i : {1, 3, 5}) h += std::pow(q[i] / chain.q_max()[i], 2);
+    return h;
+  };
+  double h_plain = 0, h_centred = 0;
+  int both = 0;
+  for (int t = 0; t < 200; ++t) {
+    Gen3Vector q_target, q_seed;
+    duet::detail::random_configuration(chain, rng, q_target);
+    duet::detail::random_configuration(chain, rng, q_seed);
+    duet::forward_kinematics(chain, data, q_target);
+    auto a = plain.solve(data.base_T_tool, q_seed);
+    auto b = with_term.solve(data.base_T_tool, q_seed);
+    REQUIRE((a && b));
+    CHECK(b->converged());
+    if (!a->converged() || !b->converged()) continue;
+    ++both;
+    h_plain += limit_cost(a->q);
+    h_centred += limit_cost(b->q);
+  }
+  INFO("mean limit cost plain " << h_plain / both << ", with the null-space term " << h_centred / both);
+  CHECK(h_centred < 0.9 * h_plain);
+}
+
+TEST_CASE("IK rejects bad input with a typed error and does not solve", "[ik][errors]") {
+  const auto chain = gen3();
+  duet::LevenbergMarquardt<7> ik(chain);
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  target.translation() << 0.4, 0.1, 0.5;
+
+  Eigen::Isometry3d nan_target = target;
+  nan_target.translation().x() = std::numeric_limits<double>::quiet_NaN();
+  auto nan = ik.solve(nan_target, Gen3Vector::Zero());
+  REQUIRE_FALSE(nan);
+  CHECK(nan.error().code == duet::InputErrorCode::not_finite);
+  CHECK(std::string(nan.error().argument) == "base_T_target");
+
+  Eigen::Isometry3d inf_target = target;
+  inf_target.linear()(1, 1) = std::numeric_limits<double>::infinity();
+  CHECK(ik.solve(inf_target, Gen3Vector::Zero()).error().code == duet::InputErrorCode::not_finite);
+
+  Eigen::Isometry3d sheared = target;
+  sheared.linear()(0, 1) = 0.2;
+  CHECK(ik.solve(sheared, Gen3Vector::Zero()).error().code == duet::InputErrorCode::not_a_rotation);
+  Eigen::Isometry3d mirrored = target;
+  mirrored.linear() = -Eigen::Matrix3d::Identity();
+  CHECK(ik.solve(mirrored, Gen3Vector::Zero()).error().code == duet::InputErrorCode::not_a_rotation);
+  Eigen::Isometry3d scaled = target;
+  scaled.linear() *= 1.01;
+  CHECK(ik.solve(scaled, Gen3Vector::Zero()).error().code == duet::InputErrorCode::not_a_rotation);
+
+  Gen3Vector nan_seed = Gen3Vector::Zero();
+  nan_seed[4] = std::numeric_limits<double>::quiet_NaN();
+  auto bad_seed = ik.solve(target, nan_seed);
+  REQUIRE_FALSE(bad_seed);
+  CHECK(bad_seed.error().what() == "q_seed[4]: not finite");
+
+  auto dynamic = duet::load_chain(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(dynamic);
+  duet::LevenbergMarquardt<Eigen::Dynamic> dynamic_ik(*dynamic);
+  auto wrong_size = dynamic_ik.solve(target, Eigen::VectorXd::Zero(6));
+  REQUIRE_FALSE(wrong_size);
+  CHECK(wrong_size.error().code == duet::InputErrorCode::wrong_size);
+}
