@@ -12,3 +12,6 @@ target_link_libraries(bench_kinematics PRIVATE duet_bench_support)
 
 add_executable(bench_ik bench_ik.cpp)
 target_link_libraries(bench_ik PRIVATE duet_bench_support)
+
+add_executable(bench_time bench_time.cpp)
+target_link_libraries(bench_time PRIVATE duet_bench_support)

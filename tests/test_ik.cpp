@@ -23,6 +23,21 @@ duet::Gen3Chain gen3() {
   return *chain;
 }
 
+/// A reachable target (FK of a uniform sample) and an independent seed.
+struct Problem {
+  Eigen::Isometry3d base_T_target;
+  Gen3Vector q_target;
+  Gen3Vector q_seed;
+};
+Problem random_problem(const duet::Gen3Chain& chain, duet::Gen3Data& data, std::mt19937_64& rng) {
+  Problem p;
+  duet::detail::random_configuration(chain, rng, p.q_target);
+  duet::detail::random_configuration(chain, rng, p.q_seed);
+  duet::forward_kinematics(chain, data, p.q_target);
+  p.base_T_target = data.base_T_tool;
+  return p;
+}
+
 /// A converged result is within tolerance by KDL's FK and within limits.
 template <int N>
 void check_solution(const duet::Chain<N>& chain, KDL::ChainFkSolverPos_recursive& kdl_fk,
@@ -50,18 +65,15 @@ void solve_random_gen3_targets(const char* name) {
   int converged = 0;
   const int targets = 500;
   for (int t = 0; t < targets; ++t) {
-    Gen3Vector q_target, q_seed;
-    duet::detail::random_configuration(chain, rng, q_target);
-    duet::detail::random_configuration(chain, rng, q_seed);
-    duet::forward_kinematics(chain, data, q_target);
-    CAPTURE(name, t, q_target.transpose(), q_seed.transpose());
-    auto result = ik.solve(data.base_T_tool, q_seed);
+    const Problem p = random_problem(chain, data, rng);
+    CAPTURE(name, t, p.q_target.transpose(), p.q_seed.transpose());
+    auto result = ik.solve(p.base_T_target, p.q_seed);
     REQUIRE(result);
     if (!result->converged()) continue;
     ++converged;
-    check_solution(chain, kdl_fk, data.base_T_tool, *result);
+    check_solution(chain, kdl_fk, p.base_T_target, *result);
     // Continuous joints come back within half a turn of the seed.
-    for (int i : {0, 2, 4, 6}) CHECK(std::abs(result->q[i] - q_seed[i]) <= M_PI + 1e-12);
+    for (int i : {0, 2, 4, 6}) CHECK(std::abs(result->q[i] - p.q_seed[i]) <= M_PI + 1e-12);
   }
   INFO(name << ": " << converged << " of " << targets);
   CHECK(converged >= targets - 1);
@@ -199,18 +211,15 @@ TEST_CASE("IK collects several solutions and keeps the closest to the seed", "[i
   duet::Gen3Data data(chain);
   double total_first = 0, total_closest = 0;
   for (int t = 0; t < 100; ++t) {
-    Gen3Vector q_target, q_seed;
-    duet::detail::random_configuration(chain, rng, q_target);
-    duet::detail::random_configuration(chain, rng, q_seed);
-    duet::forward_kinematics(chain, data, q_target);
-    auto a = first_found.solve(data.base_T_tool, q_seed);
-    auto b = closest.solve(data.base_T_tool, q_seed);
+    const Problem p = random_problem(chain, data, rng);
+    auto a = first_found.solve(p.base_T_target, p.q_seed);
+    auto b = closest.solve(p.base_T_target, p.q_seed);
     REQUIRE((a && b && a->converged() && b->converged()));
     // The same generator finds the same first solution, so the closest of
     // several is never farther.
-    CHECK((b->q - q_seed).norm() <= (a->q - q_seed).norm() + 1e-9);
-    total_first += (a->q - q_seed).norm();
-    total_closest += (b->q - q_seed).norm();
+    CHECK((b->q - p.q_seed).norm() <= (a->q - p.q_seed).norm() + 1e-9);
+    total_first += (a->q - p.q_seed).norm();
+    total_closest += (b->q - p.q_seed).norm();
   }
   CHECK(total_closest < total_first);
 }
@@ -231,12 +240,9 @@ TEST_CASE("The joint-limit null-space term moves solutions towards mid-range", "
   double h_plain = 0, h_centred = 0;
   int both = 0;
   for (int t = 0; t < 200; ++t) {
-    Gen3Vector q_target, q_seed;
-    duet::detail::random_configuration(chain, rng, q_target);
-    duet::detail::random_configuration(chain, rng, q_seed);
-    duet::forward_kinematics(chain, data, q_target);
-    auto a = plain.solve(data.base_T_tool, q_seed);
-    auto b = with_term.solve(data.base_T_tool, q_seed);
+    const Problem p = random_problem(chain, data, rng);
+    auto a = plain.solve(p.base_T_target, p.q_seed);
+    auto b = with_term.solve(p.base_T_target, p.q_seed);
     REQUIRE((a && b));
     CHECK(b->converged());
     if (!a->converged() || !b->converged()) continue;

@@ -149,4 +149,25 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
           }
         }) == 0);
   CHECK(dynamic_converged == 100);
+
+  // Chains of every size up to 9 joints, where Eigen would switch from its
+  // lazy small-matrix products to blocked ones that could allocate.
+  for (int c = 0; c < 12; ++c) {
+    const auto random = duet::test::random_chain(rng, 6, 9);
+    CAPTURE(c, random.urdf);
+    auto chain_c = duet::UrdfDescription::from_string(random.urdf)->chain(random.base, random.tip);
+    REQUIRE(chain_c);
+    duet::LevenbergMarquardt<Eigen::Dynamic, duet::damping::Adaptive> ik_c(*chain_c, config);
+    duet::ResolvedRate<Eigen::Dynamic> rrmc_c(*chain_c);
+    duet::DynamicData data_c(*chain_c);
+    const Eigen::VectorXd q_target = duet::test::random_configuration(*chain_c, rng);
+    const Eigen::VectorXd q_seed = duet::test::random_configuration(*chain_c, rng);
+    duet::forward_kinematics(*chain_c, data_c, q_target);
+    const Eigen::Isometry3d target_c = data_c.base_T_tool;
+    bool solved = false;
+    CHECK(allocations_during([&] {
+            solved = ik_c.solve(target_c, q_seed).has_value() && rrmc_c.step(q_seed, target_c).has_value();
+          }) == 0);
+    CHECK(solved);
+  }
 }

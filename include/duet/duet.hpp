@@ -26,3 +26,8 @@
 #include <duet/ik/ik_concepts.hpp>
 #include <duet/ik/levenberg_marquardt.hpp>
 #include <duet/ik/resolved_rate.hpp>
+
+#include <duet/time/clock.hpp>
+#include <duet/time/interpolation.hpp>
+#include <duet/time/spsc_queue.hpp>
+#include <duet/time/timestamp_buffer.hpp>

@@ -122,7 +122,8 @@ class LevenbergMarquardt {
 
     const auto deadline = Clock::now() + config_.timeout;
     IkResult<N> result;
-    result.q = q_seed;
+    q_best_ = q_seed;
+    detail::clamp_to_limits(*chain_, q_best_);
     double best_E = std::numeric_limits<double>::infinity();
     double best_distance = std::numeric_limits<double>::infinity();
     int solutions = 0;

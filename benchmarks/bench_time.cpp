@@ -1,0 +1,96 @@
+// Timestamp buffer lookups (1 000 joint-state samples, interpolated) and
+// the SPSC hand-over, per call: mean, median, p99, max.
+//
+//   bench_time [--benchmark_filter=…]   (seed: DUET_BENCH_SEED, default 20261212)
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <random>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+
+#include <duet/time/spsc_queue.hpp>
+#include <duet/time/timestamp_buffer.hpp>
+
+#include "side_by_side.hpp"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using JointState = Eigen::Matrix<double, 7, 1>;
+using Buffer = duet::TimestampBuffer<JointState, 1024>;
+
+struct Setup {
+  Buffer buffer;
+  std::vector<Clock::time_point> queries;
+};
+
+const Setup& setup() {
+  static const Setup s = [] {
+    Setup out;
+    const char* env = std::getenv("DUET_BENCH_SEED");
+    std::mt19937_64 rng(env ? std::strtoull(env, nullptr, 10) : 20261212ULL);
+    const Clock::time_point start{};
+    // 1 000 joint states at 1 kHz with jitter.
+    for (int k = 0; k < 1000; ++k) {
+      const auto stamp = start + std::chrono::microseconds(1000 * k + std::uniform_int_distribution<int>(-100, 100)(rng));
+      out.buffer.insert(stamp, JointState::Random());
+    }
+    std::uniform_int_distribution<long> t(1000, 998000);
+    for (int q = 0; q < 4096; ++q) out.queries.push_back(start + std::chrono::microseconds(t(rng)) + std::chrono::nanoseconds(317));
+    return out;
+  }();
+  return s;
+}
+
+void BM_buffer_lookup_interpolated(benchmark::State& state) {
+  const auto& s = setup();
+  std::size_t i = 0;
+  for (auto _ : state) benchmark::DoNotOptimize(s.buffer.lookup(s.queries[i++ & 4095]));
+}
+BENCHMARK(BM_buffer_lookup_interpolated);
+
+void BM_buffer_insert_in_order(benchmark::State& state) {
+  Buffer buffer;
+  const JointState q = JointState::Ones();
+  Clock::time_point t{};
+  for (auto _ : state) {
+    t += std::chrono::microseconds(1000);
+    benchmark::DoNotOptimize(buffer.insert(t, q));
+  }
+}
+BENCHMARK(BM_buffer_insert_in_order);
+
+void BM_spsc_push_pop(benchmark::State& state) {
+  duet::SpscQueue<JointState, 64> queue;
+  JointState in = JointState::Ones(), out;
+  for (auto _ : state) {
+    queue.try_push(in);
+    queue.try_pop(out);
+    benchmark::DoNotOptimize(out);
+  }
+}
+BENCHMARK(BM_spsc_push_pop);
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  const auto& s = setup();
+  int found = 0;
+  const auto stats = duet::bench::side_by_side(
+      {[&](int i) {
+        const auto r = s.buffer.lookup(s.queries[static_cast<std::size_t>(i)]);
+        found += r.status == duet::LookupStatus::interpolated;
+        benchmark::DoNotOptimize(r);
+      }},
+      4096, 32, 20000);
+  duet::bench::print_row("buffer lookup (1000 entries, interpolated)", stats[0]);
+  std::printf("interpolated lookups: %d of %d\n", found, 32 * 20000);
+  return 0;
+}

@@ -1,0 +1,184 @@
+#pragma once
+/// @file
+/// `TimestampBuffer<T, Capacity>`: the recent history of a timestamped signal
+/// (joint states, poses), looked up at any time inside it, interpolated,
+/// never extrapolated. Fixed capacity, allocation-free, noexcept.
+
+#include <array>
+#include <chrono>
+#include <cstddef>
+
+#include <duet/time/clock.hpp>
+#include <duet/time/interpolation.hpp>
+
+namespace duet {
+
+enum class InsertStatus {
+  appended,               ///< newer than every sample
+  reordered,              ///< older than the newest, inside the reorder window: placed in order
+  replaced,               ///< a sample with the same stamp was there: the new one wins
+  rejected_invalid,       ///< Interpolation<T>::valid said no (NaN, non-unit quaternion, …)
+  rejected_too_old,       ///< older than everything a full buffer holds
+  rejected_clock_jump,    ///< older than the newest by more than the reorder window: the
+                          ///< source's clock jumped back; nothing was changed
+};
+
+[[nodiscard]] constexpr bool accepted(InsertStatus s) noexcept {
+  return s == InsertStatus::appended || s == InsertStatus::reordered || s == InsertStatus::replaced;
+}
+
+enum class LookupStatus {
+  exact,          ///< a sample has exactly this stamp
+  interpolated,   ///< between two samples no further apart than the gap limit
+  too_old,        ///< before the oldest sample
+  too_new,        ///< after the newest sample (duet does not extrapolate)
+  gap_too_large,  ///< the samples around it are further apart than the gap limit
+  empty,          ///< no samples yet
+};
+
+template <class T, class Duration>
+struct Lookup {
+  LookupStatus status = LookupStatus::empty;
+  T value{};  ///< meaningful for exact and interpolated only
+  /// Time since the newest sample at or before the query (for too_new: how
+  /// stale the newest sample is).
+  Duration age{};
+  [[nodiscard]] bool found() const noexcept {
+    return status == LookupStatus::exact || status == LookupStatus::interpolated;
+  }
+};
+
+template <Interpolable T, std::size_t Capacity, Clock C = std::chrono::steady_clock>
+class TimestampBuffer {
+  static_assert(Capacity >= 2, "interpolation needs two samples");
+
+ public:
+  using time_point = typename C::time_point;
+  using duration = typename C::duration;
+
+  struct Config {
+    /// No interpolation across a gap wider than this.
+    duration max_gap = std::chrono::duration_cast<duration>(std::chrono::milliseconds(100));
+    /// Late samples up to this much older than the newest are placed in order;
+    /// older ones mean the source's clock went backwards.
+    duration reorder_window = std::chrono::duration_cast<duration>(std::chrono::milliseconds(50));
+  };
+
+  TimestampBuffer() noexcept = default;
+  explicit TimestampBuffer(Config config) noexcept : config_(config) {}
+
+  InsertStatus insert(time_point stamp, const T& value) noexcept {
+    if (!Interpolation<T>::valid(value)) return InsertStatus::rejected_invalid;
+    if (size_ == 0 || stamp > newest_stamp()) {
+      push_back(stamp, value);
+      return InsertStatus::appended;
+    }
+    if (newest_stamp() - stamp > config_.reorder_window) return InsertStatus::rejected_clock_jump;
+    const std::size_t i = lower_bound(stamp);
+    if (i < size_ && at(i).stamp == stamp) {
+      at(i).value = value;
+      return InsertStatus::replaced;
+    }
+    if (i == 0 && size_ == Capacity) return InsertStatus::rejected_too_old;
+    if (size_ == Capacity) {  // make room by dropping the oldest: i moves down with it
+      head_ = wrap(head_ + 1);
+      --size_;
+      insert_at(i - 1, stamp, value);
+    } else {
+      insert_at(i, stamp, value);
+    }
+    return InsertStatus::reordered;
+  }
+
+  [[nodiscard]] Lookup<T, duration> lookup(time_point t) const noexcept {
+    Lookup<T, duration> out;
+    if (size_ == 0) return out;
+    if (t < oldest_stamp()) {
+      out.status = LookupStatus::too_old;
+      return out;
+    }
+    if (t > newest_stamp()) {
+      out.status = LookupStatus::too_new;
+      out.age = t - newest_stamp();
+      return out;
+    }
+    const std::size_t i = lower_bound(t);
+    const Entry& after = at(i);
+    if (after.stamp == t) {
+      out.status = LookupStatus::exact;
+      out.value = after.value;
+      return out;
+    }
+    const Entry& before = at(i - 1);
+    out.age = t - before.stamp;
+    if (after.stamp - before.stamp > config_.max_gap) {
+      out.status = LookupStatus::gap_too_large;
+      return out;
+    }
+    const double s = std::chrono::duration<double>(t - before.stamp) / std::chrono::duration<double>(after.stamp - before.stamp);
+    out.status = LookupStatus::interpolated;
+    out.value = Interpolation<T>::interpolate(before.value, after.value, s);
+    return out;
+  }
+
+  [[nodiscard]] std::size_t size() const noexcept { return size_; }
+  [[nodiscard]] static constexpr std::size_t capacity() noexcept { return Capacity; }
+  [[nodiscard]] bool empty() const noexcept { return size_ == 0; }
+  /// Stamps of the oldest and newest samples; call only when not empty.
+  [[nodiscard]] time_point oldest_stamp() const noexcept { return at(0).stamp; }
+  [[nodiscard]] time_point newest_stamp() const noexcept { return at(size_ - 1).stamp; }
+  /// The i-th sample from the oldest (i < size()).
+  [[nodiscard]] time_point stamp(std::size_t i) const noexcept { return at(i).stamp; }
+  [[nodiscard]] const T& value(std::size_t i) const noexcept { return at(i).value; }
+  void clear() noexcept { head_ = size_ = 0; }
+
+ private:
+  struct Entry {
+    time_point stamp{};
+    T value{};
+  };
+
+  static constexpr std::size_t wrap(std::size_t i) noexcept {
+    if constexpr ((Capacity & (Capacity - 1)) == 0) return i & (Capacity - 1);
+    else return i % Capacity;
+  }
+  Entry& at(std::size_t i) noexcept { return ring_[wrap(head_ + i)]; }
+  const Entry& at(std::size_t i) const noexcept { return ring_[wrap(head_ + i)]; }
+
+  /// First logical index whose stamp is not before t. Branch-free halving
+  /// (the compiler emits a conditional move), since a lookup's comparisons
+  /// are unpredictable.
+  std::size_t lower_bound(time_point t) const noexcept {
+    if (size_ == 0) return 0;
+    std::size_t base = 0;
+    for (std::size_t n = size_; n > 1;) {
+      const std::size_t half = n / 2;
+      base = at(base + half - 1).stamp < t ? base + half : base;
+      n -= half;
+    }
+    return base + (at(base).stamp < t ? 1 : 0);
+  }
+
+  void push_back(time_point stamp, const T& value) noexcept {
+    if (size_ == Capacity) {
+      head_ = wrap(head_ + 1);
+      --size_;
+    }
+    at(size_) = Entry{stamp, value};
+    ++size_;
+  }
+
+  /// Inserts at logical index i, shifting the newer samples up by one.
+  void insert_at(std::size_t i, time_point stamp, const T& value) noexcept {
+    for (std::size_t k = size_; k > i; --k) at(k) = at(k - 1);
+    at(i) = Entry{stamp, value};
+    ++size_;
+  }
+
+  Config config_{};
+  std::array<Entry, Capacity> ring_{};
+  std::size_t head_ = 0;
+  std::size_t size_ = 0;
+};
+
+}  // namespace duet
