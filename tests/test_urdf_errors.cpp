@@ -66,6 +66,17 @@ TEST_CASE("Not XML", "[urdf][errors]") {
   CHECK_THAT(e.what(), Catch::Contains("bad.urdf") && Catch::Contains("line"));
 }
 
+TEST_CASE("Text that is not UTF-8 (found by the fuzzer)", "[urdf][errors]") {
+  // Ends inside a three-byte sequence: TinyXML would read past the end.
+  const auto truncated = chain_error(kValid.substr(0, 200) + "\xE1");
+  CHECK(truncated.code == duet::ModelErrorCode::not_xml);
+  CHECK(truncated.element == "byte 200");
+  CHECK(chain_error(kValid.substr(0, 50) + "\xFF" + kValid.substr(50)).code == duet::ModelErrorCode::not_xml);
+  CHECK(chain_error(kValid.substr(0, 50) + std::string(1, '\0') + kValid.substr(50)).code == duet::ModelErrorCode::not_xml);
+  // Well-formed multi-byte text passes the check.
+  CHECK(duet::UrdfDescription::from_string(replace(kValid, R"(name="two")", "name=\"zwei-\xC3\xA4rme\"")).has_value());
+}
+
 TEST_CASE("XML that is not a robot", "[urdf][errors]") {
   CHECK(chain_error("<sdf version=\"1.6\"/>").code == duet::ModelErrorCode::not_urdf);
 }

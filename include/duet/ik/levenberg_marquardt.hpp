@@ -47,7 +47,8 @@ struct IkConfig {
   /// Gain of a null-space motion towards mid-range of limited joints
   /// (0: off). It never changes the tool pose, only which solution is found.
   double joint_limit_null_space_gain = 0.0;
-  /// Seed of the restart generator: solves are repeatable.
+  /// Seed of the restart generator, reset at every solve: a solve depends
+  /// only on its inputs, not on the solves before it.
   std::uint64_t random_seed = 20261212;
 };
 
@@ -121,6 +122,7 @@ class LevenbergMarquardt {
       return std::unexpected(ok.error());
 
     const auto deadline = Clock::now() + config_.timeout;
+    rng_.seed(config_.random_seed);  // the same question always gets the same answer
     IkResult<N> result;
     q_best_ = q_seed;
     detail::clamp_to_limits(*chain_, q_best_);
@@ -152,7 +154,6 @@ class LevenbergMarquardt {
         if (solutions == 0 || distance < best_distance) {
           best_distance = distance;
           q_best_ = q_;
-          best_E = 0.0;
           record_errors(result, current_->base_T_tool, base_T_target);
         }
         if (++solutions >= config_.solutions_to_compare) break;
@@ -167,6 +168,7 @@ class LevenbergMarquardt {
         break;
       }
     }
+    detail::wrap_near(*chain_, q_best_, q_seed);
     result.q = q_best_;
     if (solutions > 0) result.status = IkStatus::converged;
     else if (out_of_time) result.status = IkStatus::deadline;

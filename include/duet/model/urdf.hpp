@@ -52,6 +52,29 @@ inline int expected_number_count(std::string_view attribute) {
   return it == counts.end() ? 0 : it->second;
 }
 
+/// Offset of the first byte that breaks UTF-8 (or is NUL), or npos. TinyXML
+/// trusts a lead byte's length and reads past the end of a text that stops
+/// inside a multi-byte sequence (the fuzzer found it), so the loader checks
+/// the encoding before TinyXML sees the text.
+inline std::size_t first_invalid_utf8(std::string_view text) noexcept {
+  std::size_t i = 0;
+  while (i < text.size()) {
+    const auto byte = static_cast<unsigned char>(text[i]);
+    std::size_t length = 0;
+    if (byte == 0x00) return i;
+    if (byte < 0x80) length = 1;
+    else if (byte >= 0xC2 && byte <= 0xDF) length = 2;
+    else if (byte >= 0xE0 && byte <= 0xEF) length = 3;
+    else if (byte >= 0xF0 && byte <= 0xF4) length = 4;
+    else return i;
+    if (i + length > text.size()) return i;
+    for (std::size_t k = 1; k < length; ++k)
+      if ((static_cast<unsigned char>(text[i + k]) & 0xC0) != 0x80) return i;
+    i += length;
+  }
+  return std::string_view::npos;
+}
+
 inline std::string describe(const TiXmlElement* element) {
   // "joint 'joint_2' <limit> (line 58)": the named ancestor, then the element.
   std::string named;
@@ -228,8 +251,11 @@ class UrdfDescription {
   /// `source` names the text in errors (a file name, or "<string>").
   static std::expected<UrdfDescription, ModelError> from_string(const std::string& xml,
                                                                 std::string source = "<string>") {
+    if (const std::size_t bad = detail::first_invalid_utf8(xml); bad != std::string_view::npos)
+      return std::unexpected(ModelError{ModelErrorCode::not_xml, source, "byte " + std::to_string(bad),
+                                        "not valid UTF-8 (or a NUL byte)"});
     TiXmlDocument document;
-    document.Parse(xml.c_str());
+    document.Parse(xml.c_str(), nullptr, TIXML_ENCODING_UTF8);
     if (document.Error())
       return std::unexpected(ModelError{
           ModelErrorCode::not_xml, source, "line " + std::to_string(document.ErrorRow()),
