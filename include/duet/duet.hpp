@@ -31,3 +31,8 @@
 #include <duet/time/interpolation.hpp>
 #include <duet/time/spsc_queue.hpp>
 #include <duet/time/timestamp_buffer.hpp>
+
+#include <duet/safety/command_validation.hpp>
+#include <duet/safety/dead_man_fsm.hpp>
+#include <duet/safety/enabling_device.hpp>
+#include <duet/safety/stop_profile.hpp>
