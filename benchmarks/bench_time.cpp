@@ -1,5 +1,6 @@
-// Timestamp buffer lookups (1 000 joint-state samples, interpolated) and
-// the SPSC hand-over, per call: mean, median, p99, max.
+// Timestamp buffer lookups (1 000 joint-state samples, interpolated), the
+// SPSC hand-over, and the per-tick cost of the safety parts for two arms
+// (two dead-man FSMs, command validation, a 14-joint stop profile).
 //
 //   bench_time [--benchmark_filter=…]   (seed: DUET_BENCH_SEED, default 20261212)
 
@@ -11,6 +12,9 @@
 
 #include <benchmark/benchmark.h>
 
+#include <duet/safety/command_validation.hpp>
+#include <duet/safety/dead_man_fsm.hpp>
+#include <duet/safety/stop_profile.hpp>
 #include <duet/time/spsc_queue.hpp>
 #include <duet/time/timestamp_buffer.hpp>
 
@@ -73,6 +77,53 @@ void BM_spsc_push_pop(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_spsc_push_pop);
+
+void BM_two_arm_fsm_and_validation_tick(benchmark::State& state) {
+  duet::DeadManFsm<> left, right;
+  duet::PoseCommandValidator<> left_pose, right_pose;
+  for (auto* fsm : {&left, &right}) {
+    fsm->robot_state_received();
+    fsm->enable_device(duet::EnablePosition::released);
+    fsm->enable_device(duet::EnablePosition::middle);
+  }
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  Clock::time_point now{};
+  for (auto _ : state) {
+    now += std::chrono::milliseconds(1);
+    target.translation().x() += 1e-5;
+    for (auto* fsm : {&left, &right}) fsm->heartbeat(now);
+    benchmark::DoNotOptimize(left_pose.check(now, target));
+    benchmark::DoNotOptimize(right_pose.check(now, target));
+    benchmark::DoNotOptimize(left.update(now, true));
+    benchmark::DoNotOptimize(right.update(now, true));
+  }
+}
+BENCHMARK(BM_two_arm_fsm_and_validation_tick);
+
+void BM_stop_profile_plan_14_joints(benchmark::State& state) {
+  using V14 = Eigen::Matrix<double, 14, 1>;
+  duet::StopProfile<14> stop(14);
+  const V14 v0 = V14::Random(), A = V14::Constant(8.6), J = V14::Constant(200.0);
+  for (auto _ : state) {
+    stop.start(v0, A, J);
+    benchmark::DoNotOptimize(stop.duration());
+  }
+}
+BENCHMARK(BM_stop_profile_plan_14_joints);
+
+void BM_stop_profile_tick_14_joints(benchmark::State& state) {
+  using V14 = Eigen::Matrix<double, 14, 1>;
+  duet::StopProfile<14> stop(14);
+  stop.start(V14::Random(), V14::Constant(8.6), V14::Constant(200.0));
+  V14 qd;
+  double t = 0;
+  for (auto _ : state) {
+    t = t > stop.duration() ? 0.0 : t + 1e-3;
+    stop.velocity(t, qd);
+    benchmark::DoNotOptimize(qd);
+  }
+}
+BENCHMARK(BM_stop_profile_tick_14_joints);
 
 }  // namespace
 

@@ -171,3 +171,43 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
     CHECK(solved);
   }
 }
+
+TEST_CASE("Safety and time parts allocate nothing per tick", "[no-alloc][safety]") {
+  using Clock = duet::TestClock;
+  duet::DeadManFsm<Clock> fsm;
+  duet::PoseCommandValidator<Clock> validator;
+  duet::EnablingDevice grip;
+  duet::StopProfile<14> stop(14);
+  duet::TimestampBuffer<Eigen::Matrix<double, 7, 1>, 256, Clock> joints;
+  duet::SpscQueue<Eigen::Matrix<double, 7, 1>, 16> queue;
+  duet::LatestValue<Eigen::Isometry3d> latest;
+  using V14 = Eigen::Matrix<double, 14, 1>;
+  const V14 A = V14::Constant(8.6), J = V14::Constant(200.0);
+  Eigen::Matrix<double, 7, 1> q = Eigen::Matrix<double, 7, 1>::Zero(), out;
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity(), read;
+  V14 qd = V14::Constant(0.5);
+  int active_ticks = 0;
+  CHECK(allocations_during([&] {
+          fsm.robot_state_received();
+          for (int k = 0; k < 2000; ++k) {
+            Clock::advance(std::chrono::milliseconds(1));
+            const auto now = Clock::now();
+            if (k % 11 == 0) fsm.heartbeat(now);
+            fsm.enable_device(grip.update(k < 20 ? 0.0 : k < 1500 ? 0.7 : 0.0));
+            target.translation().x() += 1e-4;
+            (void)validator.check(now, target);
+            q.array() += 1e-3;
+            joints.insert(now, q);
+            (void)joints.lookup(now - std::chrono::microseconds(1500));
+            queue.try_push(q);
+            queue.try_pop(out);
+            latest.publish(target);
+            latest.read(read);
+            const auto transition = fsm.update(now, stop.finished(0.0));
+            if (transition && transition->from == duet::ArmState::active) stop.start(qd, A, J);
+            stop.velocity(0.01, qd);
+            active_ticks += fsm.active();
+          }
+        }) == 0);
+  CHECK(active_ticks > 1000);
+}

@@ -82,12 +82,17 @@ TEST_CASE("Latest value: the consumer sees only whole, newer values", "[spsc][la
   std::uint64_t last = 0, reads = 0;
   bool increasing = true, intact = true;
   Sample s;
-  while (!done.load(std::memory_order_acquire) || slot.read(s)) {
-    if (!slot.read(s)) continue;
-    ++reads;
-    increasing &= s.sequence > last;
-    intact &= consistent(s);
-    last = s.sequence;
+  for (;;) {
+    // Read `done` first: everything published before it is visible after.
+    const bool finished = done.load(std::memory_order_acquire);
+    if (slot.read(s)) {
+      ++reads;
+      increasing &= s.sequence > last;
+      intact &= consistent(s);
+      last = s.sequence;
+      continue;
+    }
+    if (finished) break;
   }
   producer.join();
   CHECK(increasing);
