@@ -17,6 +17,14 @@ namespace {
 
 using Gen3Vector = duet::Gen3Chain::JointVector;
 
+/// Tests check behaviour, not speed: a deadline far away, so that a slow
+/// (sanitizer) build converges as often as a release one.
+duet::IkConfig untimed() {
+  duet::IkConfig config;
+  config.timeout = std::chrono::seconds(10);
+  return config;
+}
+
 duet::Gen3Chain gen3() {
   auto chain = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   REQUIRE(chain);
@@ -60,7 +68,7 @@ void solve_random_gen3_targets(const char* name) {
   const auto chain = gen3();
   const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-  duet::LevenbergMarquardt<7, Damping> ik(chain);
+  duet::LevenbergMarquardt<7, Damping> ik(chain, untimed());
   duet::Gen3Data data(chain);
   int converged = 0;
   const int targets = 500;
@@ -99,7 +107,7 @@ TEST_CASE("IK converges on seeded random chains with asymmetric limits", "[ik][r
     REQUIRE(chain);
     const KDL::Chain kdl = duet::test::kdl_chain_from_string(random.urdf, random.base, random.tip);
     KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-    duet::LevenbergMarquardt<Eigen::Dynamic> ik(*chain);
+    duet::LevenbergMarquardt<Eigen::Dynamic> ik(*chain, untimed());
     duet::DynamicData data(*chain);
     for (int t = 0; t < 10; ++t) {
       const Eigen::VectorXd q_target = duet::test::random_configuration(*chain, rng);
@@ -122,7 +130,7 @@ TEST_CASE("IK near singularities stays finite and converges", "[ik][singular]") 
   const auto chain = gen3();
   const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-  duet::LevenbergMarquardt<7> ik(chain);
+  duet::LevenbergMarquardt<7> ik(chain, untimed());
   duet::Gen3Data data(chain);
   std::uniform_real_distribution<double> small(-0.03, 0.03);
   int converged = 0;
@@ -151,7 +159,7 @@ TEST_CASE("IK near singularities stays finite and converges", "[ik][singular]") 
 TEST_CASE("An unreachable target yields the nearest pose and says so", "[ik][unreachable]") {
   std::mt19937_64 rng(duet::test::seed());
   const auto chain = gen3();
-  duet::IkConfig config;
+  duet::IkConfig config = untimed();
   config.weights << 1, 1, 1, 0, 0, 0;  // position only: the nearest point has a simple oracle
   config.max_attempts = 20;
   duet::LevenbergMarquardt<7> ik(chain, config);
@@ -204,9 +212,9 @@ TEST_CASE("A full-pose target beyond the reach is declared unreachable quickly",
 TEST_CASE("IK collects several solutions and keeps the closest to the seed", "[ik]") {
   std::mt19937_64 rng(duet::test::seed());
   const auto chain = gen3();
-  duet::IkConfig several;
+  duet::IkConfig several = untimed();
   several.solutions_to_compare = 6;
-  duet::LevenbergMarquardt<7> first_found(chain);
+  duet::LevenbergMarquardt<7> first_found(chain, untimed());
   duet::LevenbergMarquardt<7> closest(chain, several);
   duet::Gen3Data data(chain);
   double total_first = 0, total_closest = 0;
@@ -227,9 +235,9 @@ TEST_CASE("IK collects several solutions and keeps the closest to the seed", "[i
 TEST_CASE("The joint-limit null-space term moves solutions towards mid-range", "[ik]") {
   std::mt19937_64 rng(duet::test::seed());
   const auto chain = gen3();
-  duet::IkConfig centred;
+  duet::IkConfig centred = untimed();
   centred.joint_limit_null_space_gain = 2.0;
-  duet::LevenbergMarquardt<7> plain(chain);
+  duet::LevenbergMarquardt<7> plain(chain, untimed());
   duet::LevenbergMarquardt<7> with_term(chain, centred);
   duet::Gen3Data data(chain);
   auto limit_cost = [&](const Gen3Vector& q) {
@@ -252,6 +260,20 @@ TEST_CASE("The joint-limit null-space term moves solutions towards mid-range", "
   }
   INFO("mean limit cost plain " << h_plain / both << ", with the null-space term " << h_centred / both);
   CHECK(h_centred < 0.9 * h_plain);
+}
+
+TEST_CASE("IK stops at its deadline and says so", "[ik]") {
+  const auto chain = gen3();
+  duet::IkConfig config;
+  config.timeout = std::chrono::nanoseconds(0);
+  duet::LevenbergMarquardt<7> ik(chain, config);
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  target.translation() << 0.4, 0.1, 0.5;
+  auto result = ik.solve(target, Gen3Vector::Constant(0.3));
+  REQUIRE(result);
+  CHECK(result->status == duet::IkStatus::deadline);
+  CHECK(result->iterations == 0);
+  CHECK(result->q.allFinite());
 }
 
 TEST_CASE("IK rejects bad input with a typed error and does not solve", "[ik][errors]") {
