@@ -278,10 +278,7 @@ int targets_from(int& argc, char** argv) {
 
 int main(int argc, char** argv) {
   const int targets = targets_from(argc, argv);
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
+  if (!duet::bench::run_registered_benchmarks(argc, argv)) return 1;
   std::printf("\nseed %llu; times in microseconds per solve\n", bench_seed());
 
   const duet::Gen3Chain gen3 = load_gen3();

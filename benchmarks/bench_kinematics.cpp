@@ -145,10 +145,7 @@ void side_by_side_table() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
+  if (!duet::bench::run_registered_benchmarks(argc, argv)) return 1;
   side_by_side_table();
   return 0;
 }

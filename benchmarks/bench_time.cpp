@@ -128,10 +128,7 @@ BENCHMARK(BM_stop_profile_tick_14_joints);
 }  // namespace
 
 int main(int argc, char** argv) {
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
+  if (!duet::bench::run_registered_benchmarks(argc, argv)) return 1;
   const auto& s = setup();
   int found = 0;
   const auto stats = duet::bench::side_by_side(

@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include <benchmark/benchmark.h>
+
 namespace duet::bench {
 
 struct Stats {
@@ -53,6 +55,16 @@ inline std::vector<Stats> side_by_side(const std::vector<std::function<void(int)
   std::vector<Stats> out;
   for (auto& s : samples) out.push_back(summarise(std::move(s)));
   return out;
+}
+
+/// Google Benchmark's own main, run before a binary prints its tables;
+/// false on an argument it does not know.
+inline bool run_registered_benchmarks(int& argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return false;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return true;
 }
 
 inline void print_row(const std::string& name, const Stats& s) {
