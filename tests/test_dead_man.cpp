@@ -241,3 +241,31 @@ TEST_CASE("Dead-man FSM: the scripted cases", "[safety][dead-man][fsm]") {
   CHECK(fsm.state() == ArmState::idle);
   CHECK(fsm.transition_count() == 6);
 }
+
+TEST_CASE("Dead-man FSM: with reset required, only a reset after the stop ends it", "[safety][dead-man][fsm]") {
+  Clock::set(Clock::time_point(std::chrono::seconds(5)));
+  Fsm::Config config;
+  config.reset_required_after_safe_stop = true;
+  Fsm fsm(config);
+  auto tick = [&] {
+    Clock::advance(1ms);
+    fsm.heartbeat(Clock::now());
+    return fsm.update(Clock::now(), true);
+  };
+  fsm.robot_state_received();
+  fsm.enable_device(EnablePosition::released);
+  fsm.enable_device(EnablePosition::middle);
+  tick();
+  REQUIRE(fsm.active());
+  fsm.reset();  // given before anything went wrong: must not count
+  fsm.fault();
+  auto t = tick();
+  REQUIRE(t);
+  CHECK(t->reason == duet::TransitionReason::fault);
+  for (int k = 0; k < 10; ++k) CHECK_FALSE(tick());  // at rest, link fine, but no reset yet
+  fsm.reset();
+  t = tick();
+  REQUIRE(t);
+  CHECK(t->to == ArmState::idle);
+  CHECK(t->reason == duet::TransitionReason::stopped);
+}

@@ -125,6 +125,8 @@ class DeadManFsm {
     const Transition<C> t{state_, to, reason, now};
     // Latch: after leaving ACTIVE, only a full release re-arms the device.
     if (state_ == ArmState::active) released_since_stop_ = device_ == EnablePosition::released;
+    // Only a reset given after the stop began may end it.
+    if (to == ArmState::safe_stop) reset_requested_ = false;
     state_ = to;
     last_ = t;
     ++transitions_;
