@@ -39,11 +39,7 @@ struct Gen3Setup {
     std::mt19937_64 rng(seed);
     for (int i = 0; i < 1024; ++i) {
       duet::Gen3Chain::JointVector q;
-      for (int j = 0; j < 7; ++j) {
-        const double lo = std::isfinite(s.chain.q_min()[j]) ? s.chain.q_min()[j] : -M_PI;
-        const double hi = std::isfinite(s.chain.q_max()[j]) ? s.chain.q_max()[j] : M_PI;
-        q[j] = std::uniform_real_distribution<double>(lo, hi)(rng);
-      }
+      duet::detail::random_configuration(s.chain, rng, q);
       s.q.push_back(q);
       s.q_kdl.push_back(duet::test::to_kdl(q));
     }

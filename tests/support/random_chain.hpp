@@ -10,6 +10,8 @@
 
 #include <Eigen/Core>
 
+#include <duet/ik/detail/joint_space.hpp>
+
 namespace duet::test {
 
 struct RandomChain {
@@ -70,15 +72,12 @@ inline RandomChain random_chain(std::mt19937_64& rng, int min_dofs = 6, int max_
   return out;
 }
 
-/// A uniform sample inside the limits; continuous joints in [-pi, pi].
+/// A uniform sample inside the limits; continuous joints in [-pi, pi]
+/// (the library's own sampler, as a fresh vector).
 template <class ChainT>
 Eigen::VectorXd random_configuration(const ChainT& chain, std::mt19937_64& rng) {
   Eigen::VectorXd q(chain.dofs());
-  for (int i = 0; i < chain.dofs(); ++i) {
-    const double lo = std::isfinite(chain.q_min()[i]) ? chain.q_min()[i] : -M_PI;
-    const double hi = std::isfinite(chain.q_max()[i]) ? chain.q_max()[i] : M_PI;
-    q[i] = std::uniform_real_distribution<double>(lo, hi)(rng);
-  }
+  duet::detail::random_configuration(chain, rng, q);
   return q;
 }
 
