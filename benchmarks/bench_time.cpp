@@ -1,19 +1,24 @@
 // Timestamp buffer lookups (1 000 joint-state samples, interpolated), the
 // SPSC hand-over, and the per-tick cost of the safety parts for two arms
-// (two dead-man FSMs, command validation, a 14-joint stop profile).
+// (two dead-man FSMs, command validation, a 14-joint stop profile, the rate
+// limiters of both Gen3 arms: 14 joints).
 //
 //   bench_time [--benchmark_filter=…]   (seed: DUET_BENCH_SEED, default 20261212)
 
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <numbers>
+#include <string>
 #include <random>
 #include <vector>
 
 #include <benchmark/benchmark.h>
 
 #include <duet/safety/command_validation.hpp>
+#include <duet/model/urdf.hpp>
 #include <duet/safety/dead_man_fsm.hpp>
+#include <duet/safety/rate_limiter.hpp>
 #include <duet/safety/stop_profile.hpp>
 #include <duet/time/spsc_queue.hpp>
 #include <duet/time/timestamp_buffer.hpp>
@@ -125,6 +130,58 @@ void BM_stop_profile_tick_14_joints(benchmark::State& state) {
 }
 BENCHMARK(BM_stop_profile_tick_14_joints);
 
+/// Both arms' limiters at the Gen3's limits, 1 kHz, and a seeded command
+/// stream: smooth (every command passes) or a naive operator who jumps
+/// between speeds beyond the limits and drives joints into their limits.
+struct LimiterSetup {
+  using Limiter = duet::RateLimiter<7>;
+  std::vector<Limiter> arms;
+  std::vector<JointState> smooth, jumpy;
+};
+
+LimiterSetup make_limiters() {
+  LimiterSetup out;
+  const auto chain = duet::load_chain<7>(std::string(DUET_ROBOTS_DIR) + "/gen3.urdf", "base_link", "tool_frame");
+  if (!chain) {
+    std::fprintf(stderr, "bench_time: %s\n", chain.error().what().c_str());
+    std::exit(1);
+  }
+  const auto limits = duet::make_rate_limits(*chain, duet::RateLimiterConfig{});
+  if (!limits) {
+    std::fprintf(stderr, "bench_time: cannot load the Gen3's limits\n");
+    std::exit(1);
+  }
+  for (int arm = 0; arm < 2; ++arm) out.arms.push_back(*LimiterSetup::Limiter::create(*limits, 1e-3));
+  std::mt19937_64 rng(20261212ULL);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  JointState jump = JointState::Zero();
+  for (int k = 0; k < 4096; ++k) {
+    const double phase = 2.0 * std::numbers::pi * k / 4096.0;  // a 4 s period, zero mean
+    out.smooth.push_back(0.3 * (std::cos(phase) - std::cos(2.0 * phase)) * JointState::Ones());
+    if (k % 200 == 0)
+      for (int i = 0; i < 7; ++i) jump[i] = 3.0 * u(rng);
+    out.jumpy.push_back(jump);
+  }
+  return out;
+}
+
+void BM_rate_limiter_tick_14_joints(benchmark::State& state, bool jumpy) {
+  LimiterSetup s = make_limiters();
+  for (auto& arm : s.arms) (void)arm.reset(JointState::Zero());
+  const auto& commands = jumpy ? s.jumpy : s.smooth;
+  JointState out;
+  std::size_t k = 0;
+  for (auto _ : state) {
+    const JointState& command = commands[k++ & 4095];
+    for (auto& arm : s.arms) {
+      benchmark::DoNotOptimize(arm.limit(command, out));
+      benchmark::DoNotOptimize(out);
+    }
+  }
+}
+BENCHMARK_CAPTURE(BM_rate_limiter_tick_14_joints, within_limits, false);
+BENCHMARK_CAPTURE(BM_rate_limiter_tick_14_joints, naive_operator, true);
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -140,5 +197,28 @@ int main(int argc, char** argv) {
       4096, 32, 20000);
   duet::bench::print_row("buffer lookup (1000 entries, interpolated)", stats[0]);
   std::printf("interpolated lookups: %d of %d\n", found, 32 * 20000);
+
+  // The limiters per 1 kHz tick, both arms; the state runs on across calls
+  // as it does in a control loop, so limited and free ticks mix as they come.
+  LimiterSetup limiters = make_limiters();
+  for (auto& arm : limiters.arms) (void)arm.reset(JointState::Zero());
+  JointState out;
+  int limited = 0;
+  const auto tick = [&](const std::vector<JointState>& commands) {
+    return [&](int i) {
+      for (auto& arm : limiters.arms) {
+        limited += arm.limit(commands[static_cast<std::size_t>(i)], out).limited_by != duet::RateLimit::none;
+        benchmark::DoNotOptimize(out);
+      }
+    };
+  };
+  const auto limiter_stats = duet::bench::side_by_side({tick(limiters.smooth)}, 4096, 32, 20000);
+  duet::bench::print_row("rate limiters, 14 joints, within limits", limiter_stats[0]);
+  std::printf("limited arm-ticks: %d of %d\n", limited, 2 * 32 * 20000);
+  limited = 0;
+  for (auto& arm : limiters.arms) (void)arm.reset(JointState::Zero());
+  const auto jumpy_stats = duet::bench::side_by_side({tick(limiters.jumpy)}, 4096, 32, 20000);
+  duet::bench::print_row("rate limiters, 14 joints, naive operator", jumpy_stats[0]);
+  std::printf("limited arm-ticks: %d of %d\n", limited, 2 * 32 * 20000);
   return 0;
 }

@@ -211,3 +211,38 @@ TEST_CASE("Safety and time parts allocate nothing per tick", "[no-alloc][safety]
         }) == 0);
   CHECK(active_ticks > 1000);
 }
+
+TEST_CASE("The rate limiter and the tool speed cap allocate nothing per tick", "[no-alloc][safety][rate]") {
+  const auto chain = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(chain);
+  const auto limits = duet::make_rate_limits(*chain, duet::RateLimiterConfig{});
+  REQUIRE(limits);
+  auto limiter = duet::RateLimiter<7>::create(*limits, 1e-3);
+  REQUIRE(limiter);
+  // The dynamic-size limiter allocates its vectors once, at creation.
+  const auto dynamic_chain = duet::load_chain<Eigen::Dynamic>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(dynamic_chain);
+  auto dynamic_limiter = duet::RateLimiter<Eigen::Dynamic>::create(*duet::make_rate_limits(*dynamic_chain, duet::RateLimiterConfig{}), 1e-3);
+  REQUIRE(dynamic_limiter);
+  Eigen::VectorXd dynamic_out(7), dynamic_command(7);
+  duet::Gen3Data data(*chain);
+  duet::ToolSpeedCap cap{0.25, 1.0};
+  using Vector7 = Eigen::Matrix<double, 7, 1>;
+  Vector7 command, out;
+  int limited = 0;
+  CHECK(allocations_during([&] {
+          (void)limiter->reset(Vector7::Zero());
+          (void)dynamic_limiter->reset(Eigen::Matrix<double, 7, 1>::Zero());
+          for (int k = 0; k < 5000; ++k) {
+            command.setConstant(k % 1000 < 500 ? 2.0 : -2.0);  // beyond the limits, into the position limits
+            if (k == 4000) command[3] = std::nan("");
+            duet::compute_tool_jacobian(*chain, data, limiter->position());
+            (void)cap.apply(data.base_J_tool, command);
+            limited += limiter->limit(command, out).limited_by != duet::RateLimit::none;
+            dynamic_command = command;
+            (void)dynamic_limiter->limit(dynamic_command, dynamic_out);
+          }
+        }) == 0);
+  CHECK(limited > 500);  // the limits were at work, not only passing commands on
+  CHECK(dynamic_out.isApprox(out));
+}

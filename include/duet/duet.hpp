@@ -35,4 +35,6 @@
 #include <duet/safety/command_validation.hpp>
 #include <duet/safety/dead_man_fsm.hpp>
 #include <duet/safety/enabling_device.hpp>
+#include <duet/safety/rate_limiter.hpp>
 #include <duet/safety/stop_profile.hpp>
+#include <duet/safety/tool_speed_cap.hpp>
