@@ -15,3 +15,6 @@ target_link_libraries(bench_ik PRIVATE duet_bench_support)
 
 add_executable(bench_time bench_time.cpp)
 target_link_libraries(bench_time PRIVATE duet_bench_support)
+
+add_executable(bench_collision bench_collision.cpp)
+target_link_libraries(bench_collision PRIVATE duet_bench_support)

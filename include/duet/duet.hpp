@@ -27,6 +27,11 @@
 #include <duet/ik/levenberg_marquardt.hpp>
 #include <duet/ik/resolved_rate.hpp>
 
+#include <duet/collision/collision_data.hpp>
+#include <duet/collision/collision_model.hpp>
+#include <duet/collision/distance.hpp>
+#include <duet/penalties/self_collision.hpp>
+
 #include <duet/time/clock.hpp>
 #include <duet/time/interpolation.hpp>
 #include <duet/time/spsc_queue.hpp>

@@ -23,6 +23,8 @@ enum class ModelErrorCode {
   unsupported_joint,  ///< floating or planar joints inside a chain
   dof_mismatch,       ///< Chain<N> with N different from the number of moving joints
   invalid_transform,  ///< a transform that is not finite or not a rigid motion
+  unsupported_geometry,  ///< a collision mesh: only spheres, cylinders (capsules) and boxes
+  invalid_geometry,   ///< a collision primitive with a size that is not positive
 };
 
 constexpr std::string_view to_string(ModelErrorCode code) noexcept {
@@ -41,6 +43,8 @@ constexpr std::string_view to_string(ModelErrorCode code) noexcept {
     case ModelErrorCode::unsupported_joint: return "unsupported joint";
     case ModelErrorCode::dof_mismatch: return "wrong number of joints";
     case ModelErrorCode::invalid_transform: return "invalid transform";
+    case ModelErrorCode::unsupported_geometry: return "unsupported geometry";
+    case ModelErrorCode::invalid_geometry: return "invalid geometry";
   }
   return "unknown error";
 }

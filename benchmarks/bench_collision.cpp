@@ -1,0 +1,72 @@
+// A full self-collision pass over every pair of the dual-arm robot at seeded
+// random configurations: placing the geometries, bounding-sphere culling and
+// FCL distances for the pairs inside the influence distance, then the
+// damper rows for both arms (14 joints). Mean and p99 per pass, with the
+// number of pairs that went through FCL.
+//
+//   bench_collision
+
+#include <cstdio>
+#include <random>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+
+#include <duet/collision/distance.hpp>
+#include <duet/ik/detail/joint_space.hpp>
+#include <duet/kinematics/forward_kinematics.hpp>
+#include <duet/penalties/self_collision.hpp>
+
+#include "side_by_side.hpp"
+
+int main() {
+  const std::string dir = DUET_ROBOTS_DIR;
+  const auto description = duet::UrdfDescription::from_file(dir + "/dual_arm.urdf");
+  const auto allowed = duet::AllowedCollisions::from_srdf(dir + "/dual_arm.srdf");
+  if (!description || !allowed) return 1;
+  const auto robot = duet::load_dual_arm<7>(*description, "left_base_link", "left_tool_frame", "right_base_link",
+                                            "right_tool_frame");
+  if (!robot) return 1;
+  const auto model = duet::CollisionModel::build(*description, *robot, *allowed);
+  if (!model) return 1;
+  duet::CollisionData data(*model);
+  duet::KinematicsData<7> left(robot->left), right(robot->right);
+  duet::SelfCollisionDamper<7> damper(*model, 7);
+  const double influence = damper.config().influence_distance;
+
+  std::mt19937_64 rng(20261212ULL);
+  std::vector<Eigen::Matrix<double, 7, 1>> qs_left(4096), qs_right(4096);
+  for (int i = 0; i < 4096; ++i) {
+    duet::detail::random_configuration(robot->left, rng, qs_left[static_cast<std::size_t>(i)]);
+    duet::detail::random_configuration(robot->right, rng, qs_right[static_cast<std::size_t>(i)]);
+  }
+  long near = 0, passes = 0, colliding = 0;
+  Eigen::Matrix<double, 14, 1> qd;
+  const auto pass = [&](int i, bool with_damper) {
+    const auto k = static_cast<std::size_t>(i);
+    duet::forward_kinematics(robot->left, left, qs_left[k]);
+    duet::update_link_frames(robot->left, left);
+    duet::forward_kinematics(robot->right, right, qs_right[k]);
+    duet::update_link_frames(robot->right, right);
+    duet::place_geometries(*model, data, *robot, left, right);
+    colliding += !duet::compute_distances(*model, data, influence);
+    near += data.near_pairs;
+    ++passes;
+    if (with_damper) {
+      qd.setConstant(0.5);
+      benchmark::DoNotOptimize(damper.apply(*model, data, *robot, left, right, qd, 1e-3));
+    }
+    benchmark::DoNotOptimize(data.pairs.data());
+  };
+  const auto stats = duet::bench::side_by_side({[&](int i) { pass(i, false); }, [&](int i) { pass(i, true); }},
+                                               4096, 16, 5000);
+  std::printf("%zu geometries, %zu pairs checked per pass (of %zu without the allowed list)\n",
+              model->geometries().size(), model->pairs().size(),
+              duet::CollisionModel::build(*description, *robot)->pairs().size());
+  duet::bench::print_row("full pass (FK, place, distances)", stats[0]);
+  duet::bench::print_row("full pass + damper (14 joints)", stats[1]);
+  std::printf("pairs through FCL per pass: %.2f on average; passes in collision: %.1f %%\n",
+              static_cast<double>(near) / static_cast<double>(passes),
+              100.0 * static_cast<double>(colliding) / static_cast<double>(passes));
+  return 0;
+}

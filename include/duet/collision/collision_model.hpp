@@ -1,0 +1,232 @@
+#pragma once
+/// @file
+/// The dual-arm robot's collision geometry (the model half of Pinocchio's
+/// GeometryModel/GeometryData split): one primitive per URDF `<collision>`,
+/// where it sits on which arm, and the pairs worth checking.
+///
+/// Cylinders become capsules (sphere-capped, the same radius and length):
+/// distances between capsules are smooth and cheap, and the caps cover the
+/// joints where a cylinder's flat ends would leave gaps. Meshes are refused,
+/// naming the link, because their distances are neither cheap nor smooth.
+
+#include <algorithm>
+#include <cmath>
+#include <expected>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include <duet/model/dual_arm.hpp>
+#include <duet/model/model_error.hpp>
+#include <duet/model/urdf.hpp>
+
+namespace duet {
+
+enum class ShapeType { sphere, capsule, box };
+
+/// In the geometry's own frame: spheres and boxes centred on its origin,
+/// capsules along its z axis from −length/2 to +length/2 (FCL's convention).
+struct CollisionShape {
+  ShapeType type = ShapeType::sphere;
+  double radius = 0.0;                             ///< sphere, capsule [m]
+  double length = 0.0;                             ///< capsule's segment [m]
+  Eigen::Vector3d box_size = Eigen::Vector3d::Zero();  ///< box edge lengths [m]
+
+  /// Radius of a sphere about the origin that holds the whole shape [m].
+  [[nodiscard]] double bounding_radius() const noexcept {
+    switch (type) {
+      case ShapeType::sphere: return radius;
+      case ShapeType::capsule: return radius + length / 2.0;
+      case ShapeType::box: return box_size.norm() / 2.0;
+    }
+    return 0.0;
+  }
+};
+
+/// Which part of the robot carries a geometry.
+enum class Carrier { root, left, right };
+
+struct CollisionGeometry {
+  std::string link;                 ///< the URDF link it belongs to
+  Carrier carrier = Carrier::root;
+  /// For an arm: the index into that chain's `bodies()`; its moving joint is
+  /// `bodies()[body].joint` (−1 for the arm's fixed base).
+  int body = -1;
+  int joint = -1;
+  /// Pose of the shape in its carrier's frame: the arm body's link frame,
+  /// or the root frame for geometry fixed to the root.
+  Eigen::Isometry3d link_T_shape = Eigen::Isometry3d::Identity();
+  CollisionShape shape;
+};
+
+struct CollisionPair {
+  int a = 0, b = 0;  ///< indices into `geometries()`, a < b
+};
+
+/// Pairs never checked, by link name: links that touch by design, or that
+/// the joint limits keep apart. SRDF's `<disable_collisions>` holds them.
+class AllowedCollisions {
+ public:
+  void allow(std::string link_a, std::string link_b) {
+    if (link_b < link_a) std::swap(link_a, link_b);
+    pairs_.emplace(std::move(link_a), std::move(link_b));
+  }
+  [[nodiscard]] bool allowed(const std::string& link_a, const std::string& link_b) const {
+    return link_a < link_b ? pairs_.contains({link_a, link_b}) : pairs_.contains({link_b, link_a});
+  }
+  [[nodiscard]] std::size_t size() const noexcept { return pairs_.size(); }
+
+  /// Reads the `<disable_collisions link1="…" link2="…"/>` entries of an
+  /// SRDF file (the rest of the SRDF is ignored). Typed error on bad XML.
+  static std::expected<AllowedCollisions, ModelError> from_srdf(const std::filesystem::path& path) {
+    TiXmlDocument doc;
+    if (!doc.LoadFile(path.string()))
+      return std::unexpected(ModelError{std::filesystem::exists(path) ? ModelErrorCode::not_xml
+                                                                      : ModelErrorCode::file_not_found,
+                                        path.string(), "", doc.ErrorDesc()});
+    const TiXmlElement* robot = doc.RootElement();
+    if (robot == nullptr || std::string(robot->Value()) != "robot")
+      return std::unexpected(ModelError{ModelErrorCode::not_urdf, path.string(), "", "no <robot> element"});
+    AllowedCollisions out;
+    for (const TiXmlElement* e = robot->FirstChildElement("disable_collisions"); e != nullptr;
+         e = e->NextSiblingElement("disable_collisions")) {
+      const char* a = e->Attribute("link1");
+      const char* b = e->Attribute("link2");
+      if (a == nullptr || b == nullptr)
+        return std::unexpected(ModelError{ModelErrorCode::missing_attribute, path.string(),
+                                          "<disable_collisions> (line " + std::to_string(e->Row()) + ")",
+                                          "needs link1 and link2"});
+      out.allow(a, b);
+    }
+    return out;
+  }
+
+ private:
+  std::set<std::pair<std::string, std::string>> pairs_;
+};
+
+/// The geometries of a dual-arm robot and the pairs to check: each arm
+/// against the other and against the root's obstacles (torso, base), and
+/// each arm against its own links two or more joints away. Not checked:
+/// pairs that cannot move relative to each other, links one joint apart
+/// (they touch at the joint by design), and the allowed list.
+class CollisionModel {
+ public:
+  template <int N>
+  static std::expected<CollisionModel, ModelError> build(const UrdfDescription& description,
+                                                         const DualArmModel<N>& robot,
+                                                         const AllowedCollisions& allowed = {}) {
+    CollisionModel model;
+    const urdf::ModelInterface& urdf = description.urdf();
+    std::vector<std::string> names = description.link_names();
+    std::sort(names.begin(), names.end());  // a stable order, whatever urdfdom's map does
+    for (const std::string& name : names) {
+      const auto link = urdf.getLink(name);
+      for (const auto& collision : link->collision_array) {
+        if (!collision || !collision->geometry) continue;
+        const std::string where = "link '" + name + "' <collision>";
+        CollisionGeometry g;
+        g.link = name;
+        g.link_T_shape = detail::to_isometry(collision->origin);
+        switch (collision->geometry->type) {
+          case urdf::Geometry::SPHERE:
+            g.shape.type = ShapeType::sphere;
+            g.shape.radius = static_cast<const urdf::Sphere&>(*collision->geometry).radius;
+            break;
+          case urdf::Geometry::CYLINDER: {
+            const auto& c = static_cast<const urdf::Cylinder&>(*collision->geometry);
+            g.shape.type = ShapeType::capsule;
+            g.shape.radius = c.radius;
+            g.shape.length = c.length;
+            break;
+          }
+          case urdf::Geometry::BOX: {
+            const auto& b = static_cast<const urdf::Box&>(*collision->geometry);
+            g.shape.type = ShapeType::box;
+            g.shape.box_size = {b.dim.x, b.dim.y, b.dim.z};
+            break;
+          }
+          default:
+            return std::unexpected(ModelError{ModelErrorCode::unsupported_geometry, description.source(), where,
+                                              "meshes are not supported: approximate the link with spheres, "
+                                              "cylinders (capsules) or boxes"});
+        }
+        const CollisionShape& s = g.shape;
+        const bool sizes_ok = s.type == ShapeType::box ? (s.box_size.array() > 0.0).all()
+                                                        : s.radius > 0.0 && s.length >= 0.0;
+        if (!sizes_ok)
+          return std::unexpected(ModelError{ModelErrorCode::invalid_geometry, description.source(), where,
+                                            "sizes must be positive"});
+        if (!place(description, robot, g))
+          return std::unexpected(ModelError{ModelErrorCode::not_a_chain, description.source(), where,
+                                            "the link is on neither arm's chain and not rigidly attached to '" +
+                                                robot.root_link + "'"});
+        model.geometries_.push_back(std::move(g));
+      }
+    }
+    for (int a = 0; a < static_cast<int>(model.geometries_.size()); ++a)
+      for (int b = a + 1; b < static_cast<int>(model.geometries_.size()); ++b)
+        if (model.worth_checking(model.geometries_[a], model.geometries_[b], allowed))
+          model.pairs_.push_back({a, b});
+    return model;
+  }
+
+  [[nodiscard]] const std::vector<CollisionGeometry>& geometries() const noexcept { return geometries_; }
+  [[nodiscard]] const std::vector<CollisionPair>& pairs() const noexcept { return pairs_; }
+  /// "left_forearm_link ↔ right_bracelet_link", for logs.
+  [[nodiscard]] std::string describe(const CollisionPair& pair) const {
+    return geometries_[static_cast<std::size_t>(pair.a)].link + " <-> " +
+           geometries_[static_cast<std::size_t>(pair.b)].link;
+  }
+
+ private:
+  /// Finds the carrier of g.link: a body of either arm or a link rigidly
+  /// attached to one (a gripper beside the tool frame), else the root.
+  template <int N>
+  static bool place(const UrdfDescription& description, const DualArmModel<N>& robot, CollisionGeometry& g) {
+    for (const bool exact : {true, false})
+      for (const Carrier carrier : {Carrier::left, Carrier::right}) {
+        const Chain<N>& chain = carrier == Carrier::left ? robot.left : robot.right;
+        const auto bodies = chain.bodies();
+        for (std::size_t b = bodies.size(); b-- > 0;) {  // from the tip: the nearest rigid parent
+          Eigen::Isometry3d body_T_link = Eigen::Isometry3d::Identity();
+          if (!exact) {
+            const auto rigid = description.fixed_transform(bodies[b].link, g.link);
+            if (!rigid) continue;
+            body_T_link = *rigid;
+          } else if (bodies[b].link != g.link) {
+            continue;
+          }
+          g.carrier = carrier;
+          g.body = static_cast<int>(b);
+          g.joint = bodies[b].joint;
+          g.link_T_shape = body_T_link * g.link_T_shape;
+          return true;
+        }
+      }
+    const auto root_T_link = description.fixed_transform(robot.root_link, g.link);
+    if (!root_T_link) return false;
+    g.carrier = Carrier::root;
+    g.link_T_shape = *root_T_link * g.link_T_shape;  // root geometry is placed in the root frame
+    return true;
+  }
+
+  static bool worth_checking(const CollisionGeometry& a, const CollisionGeometry& b,
+                             const AllowedCollisions& allowed) {
+    if (a.link == b.link || allowed.allowed(a.link, b.link)) return false;
+    const bool a_moves = a.carrier != Carrier::root && a.joint >= 0;
+    const bool b_moves = b.carrier != Carrier::root && b.joint >= 0;
+    if (!a_moves && !b_moves) return false;  // both fixed to the root
+    if (a.carrier == b.carrier) return std::abs(a.joint - b.joint) >= 2;  // one arm: two joints apart
+    // An arm's fixed base link counts as the root's for the other arm.
+    return true;
+  }
+
+  std::vector<CollisionGeometry> geometries_;
+  std::vector<CollisionPair> pairs_;
+};
+
+}  // namespace duet

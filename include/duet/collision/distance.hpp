@@ -1,0 +1,98 @@
+#pragma once
+/// @file
+/// One pass over the collision pairs: place every geometry from the arms'
+/// link frames, skip pairs whose bounding spheres are beyond the influence
+/// distance, and ask FCL for the distance, nearest points and normal of the
+/// rest. Any failure of a query counts as a collision, never as free space.
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <limits>
+
+#include <fcl/narrowphase/distance.h>
+
+#include <duet/collision/collision_data.hpp>
+#include <duet/collision/collision_model.hpp>
+#include <duet/kinematics/kinematics_data.hpp>
+#include <duet/model/dual_arm.hpp>
+
+namespace duet {
+
+/// Fills `data.root_T_shape` from both arms' link frames (`update_link_frames`
+/// must have run on `left` and `right`).
+template <int N>
+void place_geometries(const CollisionModel& model, CollisionData& data, const DualArmModel<N>& robot,
+                      const KinematicsData<N>& left, const KinematicsData<N>& right) noexcept {
+  const auto& geometries = model.geometries();
+  for (std::size_t g = 0; g < geometries.size(); ++g) {
+    const CollisionGeometry& geometry = geometries[g];
+    const auto body = static_cast<std::size_t>(geometry.body);
+    switch (geometry.carrier) {
+      case Carrier::root: data.root_T_shape[g] = geometry.link_T_shape; break;
+      case Carrier::left:
+        data.root_T_shape[g] = robot.root_T_left_base * left.base_T_link[body] * geometry.link_T_shape;
+        break;
+      case Carrier::right:
+        data.root_T_shape[g] = robot.root_T_right_base * right.base_T_link[body] * geometry.link_T_shape;
+        break;
+    }
+  }
+}
+
+/// Distances of every pair of the model at the placed geometries. Pairs
+/// further than `influence_distance` [m] by their bounding spheres are
+/// `far` and cost no query. Returns true when no pair collides.
+inline bool compute_distances(const CollisionModel& model, CollisionData& data,
+                              double influence_distance) noexcept {
+  const auto& pairs = model.pairs();
+  data.near_pairs = 0;
+  data.colliding_pairs = 0;
+  data.closest_pair = -1;
+  double closest = std::numeric_limits<double>::infinity();
+  for (std::size_t p = 0; p < pairs.size(); ++p) {
+    const auto a = static_cast<std::size_t>(pairs[p].a), b = static_cast<std::size_t>(pairs[p].b);
+    PairDistance& out = data.pairs[p];
+    const Eigen::Vector3d between = data.root_T_shape[b].translation() - data.root_T_shape[a].translation();
+    const double lower_bound = between.norm() - data.bounding_radius[a] - data.bounding_radius[b];
+    if (!std::isfinite(lower_bound)) {
+      out.status = PairStatus::query_failed;  // a NaN pose: never free
+      out.distance = -std::numeric_limits<double>::infinity();
+    } else if (lower_bound > influence_distance) {
+      out.status = PairStatus::far;
+      out.distance = lower_bound;
+    } else {
+      ++data.near_pairs;
+      double d;
+      try {
+        data.result.clear();
+        d = fcl::distance(data.shapes[a].get(), data.root_T_shape[a], data.shapes[b].get(), data.root_T_shape[b],
+                          data.request, data.result);
+      } catch (...) {
+        d = std::numeric_limits<double>::quiet_NaN();
+      }
+      out.point_a = data.result.nearest_points[0];
+      out.point_b = data.result.nearest_points[1];
+      const Eigen::Vector3d gap = out.point_b - out.point_a;
+      const double gap_norm = gap.norm();
+      // The points must agree with the distance; otherwise the query is not trusted.
+      const bool consistent = std::isfinite(d) && out.point_a.allFinite() && out.point_b.allFinite() &&
+                              (d <= 0.0 || std::abs(gap_norm - d) <= 1e-6 + 1e-6 * d);
+      out.distance = std::isfinite(d) ? d : -std::numeric_limits<double>::infinity();
+      if (!consistent) out.status = PairStatus::query_failed;
+      else if (d <= 0.0) out.status = PairStatus::in_collision;
+      else {
+        out.status = PairStatus::near;
+        out.normal = gap / gap_norm;
+      }
+    }
+    if (out.collides()) ++data.colliding_pairs;
+    if (out.distance < closest) {
+      closest = out.distance;
+      data.closest_pair = static_cast<int>(p);
+    }
+  }
+  return data.colliding_pairs == 0;
+}
+
+}  // namespace duet
