@@ -1,5 +1,5 @@
 // A full self-collision pass over every pair of the dual-arm robot at seeded
-// random configurations: placing the geometries, bounding-sphere culling and
+// random configurations: placing the geometries, culling by separation bounds and
 // FCL distances for the pairs inside the influence distance, then the
 // damper rows for both arms (14 joints). Mean and p99 per pass, with the
 // number of pairs that went through FCL.
@@ -58,15 +58,30 @@ int main() {
     }
     benchmark::DoNotOptimize(data.pairs.data());
   };
+  // The configurations a damped controller lives in: free of collisions.
+  std::vector<int> free_configurations;
+  for (int i = 0; i < 4096; ++i) {
+    pass(i, false);
+    if (data.colliding_pairs == 0) free_configurations.push_back(i);
+  }
+  const int n_free = static_cast<int>(free_configurations.size());
+  near = passes = colliding = 0;
   const auto stats = duet::bench::side_by_side({[&](int i) { pass(i, false); }, [&](int i) { pass(i, true); }},
                                                4096, 16, 5000);
+  const double near_all = static_cast<double>(near) / static_cast<double>(passes);
+  const double colliding_share = 100.0 * static_cast<double>(colliding) / static_cast<double>(passes);
+  near = passes = 0;
+  const auto free_stats = duet::bench::side_by_side(
+      {[&](int i) { pass(free_configurations[static_cast<std::size_t>(i % n_free)], false); }}, n_free, 16, 5000);
+  const double near_free = static_cast<double>(near) / static_cast<double>(passes);
   std::printf("%zu geometries, %zu pairs checked per pass (of %zu without the allowed list)\n",
               model->geometries().size(), model->pairs().size(),
               duet::CollisionModel::build(*description, *robot)->pairs().size());
   duet::bench::print_row("full pass (FK, place, distances)", stats[0]);
   duet::bench::print_row("full pass + damper (14 joints)", stats[1]);
-  std::printf("pairs through FCL per pass: %.2f on average; passes in collision: %.1f %%\n",
-              static_cast<double>(near) / static_cast<double>(passes),
-              100.0 * static_cast<double>(colliding) / static_cast<double>(passes));
+  std::printf("  pairs through FCL per pass: %.2f on average; passes in collision: %.1f %%\n", near_all,
+              colliding_share);
+  duet::bench::print_row("full pass, collision-free configurations only", free_stats[0]);
+  std::printf("  pairs through FCL per pass: %.2f on average (%d configurations)\n", near_free, n_free);
   return 0;
 }

@@ -246,3 +246,45 @@ TEST_CASE("The rate limiter and the tool speed cap allocate nothing per tick", "
   CHECK(limited > 500);  // the limits were at work, not only passing commands on
   CHECK(dynamic_out.isApprox(out));
 }
+
+TEST_CASE("A self-collision pass and the damper allocate nothing", "[no-alloc][collision]") {
+  const auto description = duet::UrdfDescription::from_file(duet::test::robot_file("dual_arm.urdf"));
+  REQUIRE(description);
+  const auto robot = duet::load_dual_arm<7>(*description, "left_base_link", "left_tool_frame", "right_base_link",
+                                            "right_tool_frame");
+  REQUIRE(robot);
+  const auto allowed = duet::AllowedCollisions::from_srdf(duet::test::robot_file("dual_arm.srdf"));
+  REQUIRE(allowed);
+  const auto model = duet::CollisionModel::build(*description, *robot, *allowed);
+  REQUIRE(model);
+  duet::CollisionData data(*model);
+  duet::KinematicsData<7> left(robot->left), right(robot->right);
+  duet::SelfCollisionDamper<7> damper(*model, 7);
+  std::mt19937_64 rng(duet::test::seed());
+  using Vector7 = Eigen::Matrix<double, 7, 1>;
+  std::vector<Vector7> qs_left(200), qs_right(200);
+  for (std::size_t i = 0; i < qs_left.size(); ++i) {
+    duet::detail::random_configuration(robot->left, rng, qs_left[i]);
+    duet::detail::random_configuration(robot->right, rng, qs_right[i]);
+  }
+  Eigen::Matrix<double, 14, 1> qd;
+  int near = 0, colliding = 0, rows = 0;
+  const auto pass = [&](std::size_t i) {
+    duet::forward_kinematics(robot->left, left, qs_left[i]);
+    duet::update_link_frames(robot->left, left);
+    duet::forward_kinematics(robot->right, right, qs_right[i]);
+    duet::update_link_frames(robot->right, right);
+    duet::place_geometries(*model, data, *robot, left, right);
+    colliding += !duet::compute_distances(*model, data, 0.12);
+    near += data.near_pairs;
+    qd.setConstant(0.3);
+    rows += damper.apply(*model, data, *robot, left, right, qd, 1e-3).rows;
+  };
+  pass(0);  // FCL builds its dispatch table on the first query
+  CHECK(allocations_during([&] {
+          for (std::size_t i = 0; i < qs_left.size(); ++i) pass(i);
+        }) == 0);
+  CHECK(near > 500);
+  CHECK(colliding > 0);  // the penetration path ran too
+  CHECK(rows > 100);
+}

@@ -11,6 +11,7 @@
 
 #include <duet/collision/distance.hpp>
 #include <duet/ik/detail/joint_space.hpp>
+#include <duet/ik/resolved_rate.hpp>
 #include <duet/kinematics/forward_kinematics.hpp>
 #include <duet/kinematics/jacobian.hpp>
 #include <duet/penalties/self_collision.hpp>
@@ -197,7 +198,7 @@ TEST_CASE("Dual-arm pass: closed-form capsule distances, continuity, symmetric n
   CHECK(worst_jump <= 2 * 1.5 * 1e-3);
 }
 
-TEST_CASE("Dual-arm pass: bounding-sphere culling never hides a near pair; NaN poses collide", "[collision]") {
+TEST_CASE("Dual-arm pass: culling never hides a near pair; NaN poses collide", "[collision]") {
   Robot& r = robot();
   std::mt19937_64 rng(duet::test::seed() + 2);
   Vector7 ql, qr;
@@ -250,10 +251,12 @@ struct DriveResult {
   int scaled_ticks = 0;
   double final_speed = 0;           // |q̇| at the end [rad/s]
   double final_distance = 0;
+  int limiting_pair = -1;
 };
 
-DriveResult drive(Robot& r, Vector7 ql, Vector7 qr, const Eigen::Vector3d& left_goal, const Eigen::Vector3d* right_goal) {
-  duet::SelfCollisionConfig config;
+DriveResult drive(Robot& r, Vector7 ql, Vector7 qr, const Eigen::Vector3d& left_goal, const Eigen::Vector3d* right_goal,
+                  duet::DampedArms damped = duet::DampedArms::both, duet::SelfCollisionConfig config = {},
+                  double speed = 0.25) {
   duet::SelfCollisionDamper<7> damper(r.model, 7, config);
   const double dt = 1e-3;
   DriveResult out;
@@ -271,10 +274,17 @@ DriveResult drive(Robot& r, Vector7 ql, Vector7 qr, const Eigen::Vector3d& left_
     }
     previous_closest = closest.distance;
     previous_pair = r.data.closest_pair;
-    Vector14 qd = naive_command(r, ql, qr, left_goal, right_goal, 0.25);
-    const auto result = damper.apply(r.model, r.data, r.arms, r.left, r.right, qd, dt);
+    Vector14 qd = naive_command(r, ql, qr, left_goal, right_goal, speed);
+    const Vector14 asked = qd;
+    const auto result = damper.apply(r.model, r.data, r.arms, r.left, r.right, qd, dt, damped);
+    if (damped == duet::DampedArms::left) REQUIRE(qd.tail<7>() == asked.tail<7>());  // the other arm untouched
+    if (damped == duet::DampedArms::right) REQUIRE(qd.head<7>() == asked.head<7>());
     REQUIRE_FALSE(result.collision);
     out.scaled_ticks += result.scale < 1.0;
+    if (result.scale < 1.0) {
+      REQUIRE(result.limiting_pair >= 0);  // named, for haptics and logs
+      out.limiting_pair = result.limiting_pair;
+    }
     ql += qd.head<7>() * dt;
     qr += qd.tail<7>() * dt;
     out.final_speed = qd.norm();
@@ -306,12 +316,34 @@ TEST_CASE("Self-collision damper: arms driven at each other stop smoothly before
   CHECK(both.final_distance < config.stop_distance + 0.01);  // it did get there, and stopped
   CHECK(both.worst_excess_rate < 0.01);                      // the approach slowed as the damper asks
 
-  // One arm only, into the torso.
+  // One arm only, into the torso; the damper may only slow that arm.
   const Eigen::Vector3d torso(-0.10, 0.0, 0.9);
-  const DriveResult into_torso = drive(r, ql, qr, torso, nullptr);
+  const DriveResult into_torso = drive(r, ql, qr, torso, nullptr, duet::DampedArms::left);
   INFO("torso: min distance " << into_torso.min_distance << " m, final " << into_torso.final_distance);
   CHECK(into_torso.min_distance >= config.minimum_distance);
   CHECK(into_torso.worst_excess_rate < 0.01);
+}
+
+TEST_CASE("Self-collision guarantee: with a damper tuned far too loose, ds_min still holds", "[collision][damper]") {
+  Robot& r = robot();
+  Vector7 ql, qr;
+  ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  REQUIRE(r.pass(ql, qr, 10.0));
+  duet::KinematicsData<7> kl(r.arms.left), kr(r.arms.right);
+  duet::forward_kinematics(r.arms.left, kl, ql);
+  duet::forward_kinematics(r.arms.right, kr, qr);
+  const Eigen::Vector3d left_goal = r.arms.root_T_right_base * kr.base_T_tool.translation();
+  const Eigen::Vector3d right_goal = r.arms.root_T_left_base * kl.base_T_tool.translation();
+  duet::SelfCollisionConfig loose;
+  loose.damper_gain = 1000.0;  // allows more than (d − ds)/dt: the damper alone would overshoot
+  loose.stop_distance = loose.minimum_distance;
+  const DriveResult result = drive(r, ql, qr, left_goal, &right_goal, duet::DampedArms::both, loose, 1.0);
+  INFO("min distance " << result.min_distance << " m, scaled ticks " << result.scaled_ticks << ", last limiting pair "
+                       << (result.limiting_pair >= 0 ? r.model.describe(r.model.pairs()[static_cast<std::size_t>(result.limiting_pair)]) : "none"));
+  CHECK(result.scaled_ticks > 0);                                  // the guarantee did the work
+  CHECK(result.min_distance >= loose.minimum_distance - 1e-4);     // linearised over one tick
+  CHECK(result.min_distance < loose.minimum_distance + 0.005);
 }
 
 TEST_CASE("Self-collision damper: motions that meet every row, such as moving apart, are not touched",
@@ -363,4 +395,46 @@ TEST_CASE("Self-collision damper: motions that meet every row, such as moving ap
   INFO("configurations with one or two near pairs: " << considered);
   CHECK(untouched >= 50);
   CHECK(changed > 0);
+}
+
+TEST_CASE("Self-collision damper composes with the resolved-rate step of both arms (14 joints)",
+          "[collision][damper][ik]") {
+  Robot& r = robot();
+  Vector7 ql, qr;
+  ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  duet::ResolvedRate<7> left_rrmc(r.arms.left), right_rrmc(r.arms.right);
+  duet::SelfCollisionDamper<7> damper(r.model, 7);
+  const auto& config = damper.config();
+  // Each arm's target: the other tool's pose at the start, in its own base frame.
+  duet::KinematicsData<7> kin_left(r.arms.left), kin_right(r.arms.right);
+  duet::forward_kinematics(r.arms.left, kin_left, ql);
+  duet::forward_kinematics(r.arms.right, kin_right, qr);
+  const Eigen::Isometry3d root_T_left_tool = r.arms.root_T_left_base * kin_left.base_T_tool;
+  const Eigen::Isometry3d root_T_right_tool = r.arms.root_T_right_base * kin_right.base_T_tool;
+  const Eigen::Isometry3d left_target = r.arms.root_T_left_base.inverse() * root_T_right_tool;
+  const Eigen::Isometry3d right_target = r.arms.root_T_right_base.inverse() * root_T_left_tool;
+  const double dt = 1e-3;
+  double min_distance = 1e9;
+  int damped_ticks = 0;
+  for (int k = 0; k < 4000; ++k) {
+    REQUIRE(r.pass(ql, qr, config.influence_distance));
+    min_distance = std::min(min_distance, r.data.pairs[static_cast<std::size_t>(r.data.closest_pair)].distance);
+    const auto step_left = left_rrmc.step(ql, left_target);
+    const auto step_right = right_rrmc.step(qr, right_target);
+    REQUIRE(step_left);
+    REQUIRE(step_right);
+    Vector14 qd;
+    qd << step_left->qd, step_right->qd;
+    const Vector14 asked = qd;
+    const auto result = damper.apply(r.model, r.data, r.arms, r.left, r.right, qd, dt);
+    REQUIRE_FALSE(result.collision);
+    damped_ticks += qd != asked;
+    ql += qd.head<7>() * dt;
+    qr += qd.tail<7>() * dt;
+  }
+  INFO("min distance " << min_distance << " m, damped ticks " << damped_ticks);
+  CHECK(min_distance >= config.minimum_distance);
+  CHECK(min_distance < config.stop_distance + 0.01);  // the targets pulled them together
+  CHECK(damped_ticks > 100);
 }

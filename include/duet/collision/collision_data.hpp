@@ -22,7 +22,7 @@
 namespace duet {
 
 enum class PairStatus : std::uint8_t {
-  far,           ///< beyond the influence distance by the bounding-sphere test; no query made
+  far,           ///< beyond the influence distance by a cheap lower bound; no query made
   near,          ///< within the influence distance: distance, points and normal are set
   in_collision,  ///< touching or overlapping (distance ≤ 0)
   query_failed,  ///< FCL threw or returned nonsense: treated as a collision, never as free
@@ -40,7 +40,7 @@ constexpr std::string_view to_string(PairStatus status) noexcept {
 
 struct PairDistance {
   PairStatus status = PairStatus::far;
-  /// Surface distance [m]; for `far` pairs a lower bound (bounding spheres).
+  /// Surface distance [m]; for `far` pairs a lower bound.
   double distance = 0.0;
   /// Nearest points on a and on b, root frame [m], and the unit normal from
   /// a to b: the distance grows when b moves along it (set for `near`).
@@ -66,7 +66,6 @@ struct CollisionData {
           shapes.push_back(std::make_shared<fcl::Boxd>(s.box_size.x(), s.box_size.y(), s.box_size.z()));
           break;
       }
-      bounding_radius.push_back(s.bounding_radius());
     }
     // Chosen, not defaulted: FCL's own GJK (GST_INDEP). With libccd's, the
     // default, capsule distances were off by up to 0.7 mm against closed
@@ -83,7 +82,6 @@ struct CollisionData {
   }
 
   std::vector<std::shared_ptr<fcl::CollisionGeometryd>> shapes;
-  std::vector<double> bounding_radius;      ///< per geometry [m]
   std::vector<Eigen::Isometry3d> root_T_shape;  ///< per geometry, after `place_geometries`
   std::vector<PairDistance> pairs;          ///< per model pair, after `compute_distances`
   fcl::DistanceRequestd request;

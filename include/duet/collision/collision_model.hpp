@@ -34,16 +34,6 @@ struct CollisionShape {
   double radius = 0.0;                             ///< sphere, capsule [m]
   double length = 0.0;                             ///< capsule's segment [m]
   Eigen::Vector3d box_size = Eigen::Vector3d::Zero();  ///< box edge lengths [m]
-
-  /// Radius of a sphere about the origin that holds the whole shape [m].
-  [[nodiscard]] double bounding_radius() const noexcept {
-    switch (type) {
-      case ShapeType::sphere: return radius;
-      case ShapeType::capsule: return radius + length / 2.0;
-      case ShapeType::box: return box_size.norm() / 2.0;
-    }
-    return 0.0;
-  }
 };
 
 /// Which part of the robot carries a geometry.

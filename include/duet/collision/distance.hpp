@@ -1,8 +1,8 @@
 #pragma once
 /// @file
 /// One pass over the collision pairs: place every geometry from the arms'
-/// link frames, skip pairs whose bounding spheres are beyond the influence
-/// distance, and ask FCL for the distance, nearest points and normal of the
+/// link frames, skip pairs that a cheap separation bound puts beyond the
+/// influence distance, and ask FCL for the distance, nearest points and normal of the
 /// rest. Any failure of a query counts as a collision, never as free space.
 
 #include <algorithm>
@@ -40,9 +40,44 @@ void place_geometries(const CollisionModel& model, CollisionData& data, const Du
   }
 }
 
+namespace detail {
+
+/// Half the width of a shape (rotation R in the root frame) along the unit
+/// direction u [m]: how far its support reaches from its origin along ±u.
+inline double half_width(const CollisionShape& shape, const Eigen::Matrix3d& R, const Eigen::Vector3d& u) noexcept {
+  switch (shape.type) {
+    case ShapeType::sphere: return shape.radius;
+    case ShapeType::capsule: return shape.radius + std::abs(u.dot(R.col(2))) * shape.length / 2.0;
+    case ShapeType::box:
+      return (shape.box_size.array() / 2.0 * (R.transpose() * u).array().abs()).sum();
+  }
+  return 0.0;
+}
+
+/// A cheap lower bound on the distance between two placed shapes [m]: the
+/// gap between their projections onto a few axes (the line between their
+/// origins, and each box's face normals). Any axis gives a lower bound; the
+/// face normals are what make it tight for the long torso boxes.
+inline double separation_lower_bound(const CollisionShape& a, const Eigen::Isometry3d& Ta, const CollisionShape& b,
+                                     const Eigen::Isometry3d& Tb) noexcept {
+  const Eigen::Vector3d between = Tb.translation() - Ta.translation();
+  const double length = between.norm();
+  const auto gap_along = [&](const Eigen::Vector3d& u) {
+    return std::abs(between.dot(u)) - half_width(a, Ta.linear(), u) - half_width(b, Tb.linear(), u);
+  };
+  double bound = length > 1e-12 ? gap_along(between / length) : -std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 3; ++k) {
+    if (a.type == ShapeType::box) bound = std::max(bound, gap_along(Ta.linear().col(k)));
+    if (b.type == ShapeType::box) bound = std::max(bound, gap_along(Tb.linear().col(k)));
+  }
+  return bound;
+}
+
+}  // namespace detail
+
 /// Distances of every pair of the model at the placed geometries. Pairs
-/// further than `influence_distance` [m] by their bounding spheres are
-/// `far` and cost no query. Returns true when no pair collides.
+/// whose separation lower bound exceeds `influence_distance` [m] are `far`
+/// and cost no query. Returns true when no pair collides.
 inline bool compute_distances(const CollisionModel& model, CollisionData& data,
                               double influence_distance) noexcept {
   const auto& pairs = model.pairs();
@@ -53,8 +88,8 @@ inline bool compute_distances(const CollisionModel& model, CollisionData& data,
   for (std::size_t p = 0; p < pairs.size(); ++p) {
     const auto a = static_cast<std::size_t>(pairs[p].a), b = static_cast<std::size_t>(pairs[p].b);
     PairDistance& out = data.pairs[p];
-    const Eigen::Vector3d between = data.root_T_shape[b].translation() - data.root_T_shape[a].translation();
-    const double lower_bound = between.norm() - data.bounding_radius[a] - data.bounding_radius[b];
+    const double lower_bound = detail::separation_lower_bound(model.geometries()[a].shape, data.root_T_shape[a],
+                                                              model.geometries()[b].shape, data.root_T_shape[b]);
     if (!std::isfinite(lower_bound)) {
       out.status = PairStatus::query_failed;  // a NaN pose: never free
       out.distance = -std::numeric_limits<double>::infinity();

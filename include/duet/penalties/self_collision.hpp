@@ -36,6 +36,10 @@ struct SelfCollisionConfig {
   int sweeps = 30;                   ///< Hildreth sweeps over the rows
 };
 
+/// Which arms the damper may slow down. The other arm's velocities still
+/// count in every row (it may be moving on its own) but are never changed.
+enum class DampedArms { both, left, right };
+
 struct SelfCollisionResult {
   int rows = 0;              ///< pairs that got a damper row
   double scale = 1.0;        ///< the guarantee's factor on the command, in [0, 1]
@@ -57,18 +61,17 @@ class SelfCollisionDamper {
         dofs_(dofs_per_arm),
         rows_(static_cast<Eigen::Index>(model.pairs().size()), 2 * dofs_per_arm),
         bounds_(static_cast<Eigen::Index>(model.pairs().size())),
-        rates_(static_cast<Eigen::Index>(model.pairs().size())),
         multipliers_(static_cast<Eigen::Index>(model.pairs().size())),
         pair_of_row_(static_cast<Eigen::Index>(model.pairs().size())) {}
 
   /// Damps qd [rad/s] (left arm's joints, then the right's) in place, from
   /// the distances of the last `compute_distances` at these link frames and
-  /// for a control period of dt [s]. To move one arm only, pass the other's
-  /// velocities as zero: its columns still count (as not moving).
+  /// for a control period of dt [s]. With `damped` = left or right, only that
+  /// arm's velocities change; the other's are taken as they are.
   template <class Q>
   SelfCollisionResult apply(const CollisionModel& model, const CollisionData& data, const DualArmModel<N>& robot,
                             const KinematicsData<N>& left, const KinematicsData<N>& right,
-                            Eigen::MatrixBase<Q>& qd, double dt) noexcept {
+                            Eigen::MatrixBase<Q>& qd, double dt, DampedArms damped = DampedArms::both) noexcept {
     SelfCollisionResult result;
     result.closest_pair = data.closest_pair;
     if (data.closest_pair >= 0) result.closest_distance = data.pairs[static_cast<std::size_t>(data.closest_pair)].distance;
@@ -98,17 +101,21 @@ class SelfCollisionDamper {
     result.rows = n_rows;
 
     // Hildreth: the projection of qd onto {A q̇ ≥ b}, row by row, with
-    // non-negative multipliers; rows already met are never touched.
+    // non-negative multipliers; rows already met are never touched. Only the
+    // damped arms' columns move, so the projection uses their part of a row.
+    const int first = damped == DampedArms::right ? dofs_ : 0;
+    const int count = damped == DampedArms::both ? 2 * dofs_ : dofs_;
     multipliers_.head(n_rows).setZero();
     for (int sweep = 0; sweep < config_.sweeps && n_rows > 0; ++sweep) {
       double largest_change = 0.0;
       for (int k = 0; k < n_rows; ++k) {
-        const double norm2 = rows_.row(k).squaredNorm();
-        if (norm2 < 1e-18) continue;  // a pair the joints cannot move apart or together
+        const auto damped_part = rows_.row(k).segment(first, count);
+        const double norm2 = damped_part.squaredNorm();
+        if (norm2 < 1e-18) continue;  // a pair these joints cannot move apart or together
         const double updated = std::max(0.0, multipliers_[k] + (bounds_[k] - rows_.row(k).dot(qd)) / norm2);
         const double change = updated - multipliers_[k];
         if (change != 0.0) {
-          qd += change * rows_.row(k).transpose();
+          qd.segment(first, count) += change * damped_part.transpose();
           multipliers_[k] = updated;
           largest_change = std::max(largest_change, std::abs(change) * norm2);
         }
@@ -116,18 +123,20 @@ class SelfCollisionDamper {
       if (largest_change < 1e-12) break;
     }
 
-    // The guarantee, linearised over one tick: d + s·dt·ḋ ≥ ds_min.
+    // The guarantee, linearised over one tick: d + dt·(ḋ_fixed + s·ḋ_damped)
+    // ≥ ds_min, where only the damped arms' part is scaled by s.
     for (int k = 0; k < n_rows; ++k) {
-      const double rate = rows_.row(k).dot(qd);
-      if (rate >= 0.0) continue;
+      const double rate_damped = rows_.row(k).segment(first, count).dot(qd.segment(first, count));
+      const double rate_fixed = rows_.row(k).dot(qd) - rate_damped;
+      if (rate_damped >= 0.0) continue;
       const double d = data.pairs[static_cast<std::size_t>(pair_of_row_[k])].distance;
-      const double s = std::clamp((d - config_.minimum_distance) / (-rate * dt), 0.0, 1.0);
+      const double s = std::clamp((d - config_.minimum_distance + dt * rate_fixed) / (-rate_damped * dt), 0.0, 1.0);
       if (s < result.scale) {
         result.scale = s;
         result.limiting_pair = pair_of_row_[k];
       }
     }
-    if (result.scale < 1.0) qd *= result.scale;
+    if (result.scale < 1.0) qd.segment(first, count) *= result.scale;
     return result;
   }
 
@@ -158,7 +167,7 @@ class SelfCollisionDamper {
   SelfCollisionConfig config_;
   int dofs_;
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows_;
-  Eigen::VectorXd bounds_, rates_, multipliers_;
+  Eigen::VectorXd bounds_, multipliers_;
   Eigen::VectorXi pair_of_row_;
 };
 
