@@ -41,6 +41,12 @@ struct Robot {
     duet::place_geometries(model, data, arms, left, right);
     return duet::compute_distances(model, data, influence);
   }
+  /// The tool position [m] in the root frame at q.
+  Eigen::Vector3d tool_in_root(bool is_left, const Vector7& q) const {
+    duet::KinematicsData<7> kin(is_left ? arms.left : arms.right);
+    duet::forward_kinematics(is_left ? arms.left : arms.right, kin, q);
+    return (is_left ? arms.root_T_left_base : arms.root_T_right_base) * kin.base_T_tool.translation();
+  }
   /// Capsule segment ends in the root frame.
   std::pair<Eigen::Vector3d, Eigen::Vector3d> segment(int g) const {
     const auto& T = data.root_T_shape[static_cast<std::size_t>(g)];
@@ -52,6 +58,13 @@ struct Robot {
 Robot& robot() {
   static Robot r;
   return r;
+}
+
+/// Both arms reaching forward, tools in front of the torso: the start of
+/// every drive towards each other.
+void arms_forward(Vector7& ql, Vector7& qr) {
+  ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
 }
 }  // namespace
 
@@ -296,18 +309,11 @@ DriveResult drive(Robot& r, Vector7 ql, Vector7 qr, const Eigen::Vector3d& left_
 
 TEST_CASE("Self-collision damper: arms driven at each other stop smoothly before ds_min", "[collision][damper]") {
   Robot& r = robot();
-  // Arms forward, tools in front of the torso; each steered at the other's tool.
+  // Each tool steered at the other's.
   Vector7 ql, qr;
-  ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
-  qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  arms_forward(ql, qr);
   REQUIRE(r.pass(ql, qr, 10.0));
-  const auto tool = [&](bool left, const Vector7& q) {
-    duet::KinematicsData<7> kin(left ? r.arms.left : r.arms.right);
-    duet::forward_kinematics(left ? r.arms.left : r.arms.right, kin, q);
-    return Eigen::Vector3d((left ? r.arms.root_T_left_base : r.arms.root_T_right_base) * kin.base_T_tool.translation());
-  };
-  const Eigen::Vector3d left_tool = tool(true, ql), right_tool = tool(false, qr);
-  const Eigen::Vector3d left_goal = right_tool, right_goal = left_tool;
+  const Eigen::Vector3d left_goal = r.tool_in_root(false, qr), right_goal = r.tool_in_root(true, ql);
   const duet::SelfCollisionConfig config;
   const DriveResult both = drive(r, ql, qr, left_goal, &right_goal);
   INFO("min distance " << both.min_distance << " m, final " << both.final_distance << " m, excess approach rate "
@@ -327,14 +333,9 @@ TEST_CASE("Self-collision damper: arms driven at each other stop smoothly before
 TEST_CASE("Self-collision guarantee: with a damper tuned far too loose, ds_min still holds", "[collision][damper]") {
   Robot& r = robot();
   Vector7 ql, qr;
-  ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
-  qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  arms_forward(ql, qr);
   REQUIRE(r.pass(ql, qr, 10.0));
-  duet::KinematicsData<7> kl(r.arms.left), kr(r.arms.right);
-  duet::forward_kinematics(r.arms.left, kl, ql);
-  duet::forward_kinematics(r.arms.right, kr, qr);
-  const Eigen::Vector3d left_goal = r.arms.root_T_right_base * kr.base_T_tool.translation();
-  const Eigen::Vector3d right_goal = r.arms.root_T_left_base * kl.base_T_tool.translation();
+  const Eigen::Vector3d left_goal = r.tool_in_root(false, qr), right_goal = r.tool_in_root(true, ql);
   duet::SelfCollisionConfig loose;
   loose.damper_gain = 1000.0;  // allows more than (d − ds)/dt: the damper alone would overshoot
   loose.stop_distance = loose.minimum_distance;
@@ -356,9 +357,7 @@ TEST_CASE("Self-collision damper: motions that meet every row, such as moving ap
   int untouched = 0, changed = 0, considered = 0;
   Vector7 ql, qr;
   for (int trial = 0; trial < 3000 && untouched < 50; ++trial) {
-    // Around the arms-forward pose, where the arms come near each other.
-    ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
-    qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+    arms_forward(ql, qr);  // and around it, where the arms come near each other
     ql += 0.6 * Vector7::NullaryExpr([&] { return u(rng); });
     qr += 0.6 * Vector7::NullaryExpr([&] { return u(rng); });
     if (!r.pass(ql, qr, di)) continue;
@@ -401,8 +400,7 @@ TEST_CASE("Self-collision damper composes with the resolved-rate step of both ar
           "[collision][damper][ik]") {
   Robot& r = robot();
   Vector7 ql, qr;
-  ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
-  qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
+  arms_forward(ql, qr);
   duet::ResolvedRate<7> left_rrmc(r.arms.left), right_rrmc(r.arms.right);
   duet::SelfCollisionDamper<7> damper(r.model, 7);
   const auto& config = damper.config();
