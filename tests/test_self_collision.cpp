@@ -66,6 +66,20 @@ void arms_forward(Vector7& ql, Vector7& qr) {
   ql << 0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
   qr << -0.6, 0.8, 0.0, 1.6, 0.0, 0.6, 0.0;
 }
+
+/// From arms forward, each tool's goal is the other tool's start.
+struct HeadOn {
+  Vector7 ql, qr;
+  Eigen::Vector3d left_goal, right_goal;
+};
+HeadOn head_on(Robot& r) {
+  HeadOn h;
+  arms_forward(h.ql, h.qr);
+  REQUIRE(r.pass(h.ql, h.qr, 10.0));  // the start is free of collisions
+  h.left_goal = r.tool_in_root(false, h.qr);
+  h.right_goal = r.tool_in_root(true, h.ql);
+  return h;
+}
 }  // namespace
 
 TEST_CASE("Collision model: primitives, pairs, allowed list, typed errors", "[collision]") {
@@ -309,13 +323,9 @@ DriveResult drive(Robot& r, Vector7 ql, Vector7 qr, const Eigen::Vector3d& left_
 
 TEST_CASE("Self-collision damper: arms driven at each other stop smoothly before ds_min", "[collision][damper]") {
   Robot& r = robot();
-  // Each tool steered at the other's.
-  Vector7 ql, qr;
-  arms_forward(ql, qr);
-  REQUIRE(r.pass(ql, qr, 10.0));
-  const Eigen::Vector3d left_goal = r.tool_in_root(false, qr), right_goal = r.tool_in_root(true, ql);
+  const HeadOn h = head_on(r);  // each tool steered at the other's
   const duet::SelfCollisionConfig config;
-  const DriveResult both = drive(r, ql, qr, left_goal, &right_goal);
+  const DriveResult both = drive(r, h.ql, h.qr, h.left_goal, &h.right_goal);
   INFO("min distance " << both.min_distance << " m, final " << both.final_distance << " m, excess approach rate "
                        << both.worst_excess_rate << " m/s, scaled ticks " << both.scaled_ticks);
   CHECK(both.min_distance >= config.minimum_distance);
@@ -324,7 +334,7 @@ TEST_CASE("Self-collision damper: arms driven at each other stop smoothly before
 
   // One arm only, into the torso; the damper may only slow that arm.
   const Eigen::Vector3d torso(-0.10, 0.0, 0.9);
-  const DriveResult into_torso = drive(r, ql, qr, torso, nullptr, duet::DampedArms::left);
+  const DriveResult into_torso = drive(r, h.ql, h.qr, torso, nullptr, duet::DampedArms::left);
   INFO("torso: min distance " << into_torso.min_distance << " m, final " << into_torso.final_distance);
   CHECK(into_torso.min_distance >= config.minimum_distance);
   CHECK(into_torso.worst_excess_rate < 0.01);
@@ -332,14 +342,11 @@ TEST_CASE("Self-collision damper: arms driven at each other stop smoothly before
 
 TEST_CASE("Self-collision guarantee: with a damper tuned far too loose, ds_min still holds", "[collision][damper]") {
   Robot& r = robot();
-  Vector7 ql, qr;
-  arms_forward(ql, qr);
-  REQUIRE(r.pass(ql, qr, 10.0));
-  const Eigen::Vector3d left_goal = r.tool_in_root(false, qr), right_goal = r.tool_in_root(true, ql);
+  const HeadOn h = head_on(r);
   duet::SelfCollisionConfig loose;
   loose.damper_gain = 1000.0;  // allows more than (d − ds)/dt: the damper alone would overshoot
   loose.stop_distance = loose.minimum_distance;
-  const DriveResult result = drive(r, ql, qr, left_goal, &right_goal, duet::DampedArms::both, loose, 1.0);
+  const DriveResult result = drive(r, h.ql, h.qr, h.left_goal, &h.right_goal, duet::DampedArms::both, loose, 1.0);
   INFO("min distance " << result.min_distance << " m, scaled ticks " << result.scaled_ticks << ", last limiting pair "
                        << (result.limiting_pair >= 0 ? r.model.describe(r.model.pairs()[static_cast<std::size_t>(result.limiting_pair)]) : "none"));
   CHECK(result.scaled_ticks > 0);                                  // the guarantee did the work

@@ -17,7 +17,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
 
 #include <Eigen/Core>
 
@@ -45,8 +44,6 @@ struct SelfCollisionResult {
   double scale = 1.0;        ///< the guarantee's factor on the command, in [0, 1]
   int limiting_pair = -1;    ///< the model pair that set the scale (for haptics and logs)
   bool collision = false;    ///< a pair collides or a query failed: the command is zero
-  double closest_distance = std::numeric_limits<double>::infinity();  ///< [m]
-  int closest_pair = -1;
 };
 
 /// The damper and the guarantee for a dual-arm model. Holds its rows, so
@@ -72,9 +69,7 @@ class SelfCollisionDamper {
   SelfCollisionResult apply(const CollisionModel& model, const CollisionData& data, const DualArmModel<N>& robot,
                             const KinematicsData<N>& left, const KinematicsData<N>& right,
                             Eigen::MatrixBase<Q>& qd, double dt, DampedArms damped = DampedArms::both) noexcept {
-    SelfCollisionResult result;
-    result.closest_pair = data.closest_pair;
-    if (data.closest_pair >= 0) result.closest_distance = data.pairs[static_cast<std::size_t>(data.closest_pair)].distance;
+    SelfCollisionResult result;  // the closest pair is in data.closest_pair
     if (data.colliding_pairs > 0 || !qd.allFinite()) {
       qd.setZero();
       result.collision = true;

@@ -6,9 +6,10 @@
 /// form of v ≤ sqrt(2·a·d)). Commands that keep all limits pass unchanged.
 ///
 /// Each tick picks one acceleration per joint from the window the jerk limit
-/// leaves, the one closest to what the command asks, among those from which a
-/// jerk-limited stop still keeps every limit. That "can still stop" test is
-/// what makes the limits hold on every later tick, not only on this one.
+/// leaves, among those from which a jerk-limited stop still keeps every
+/// limit: the command's own when it is in there, otherwise the jerk-limited
+/// approach to it. That "can still stop" test is what makes the limits hold
+/// on every later tick, not only on this one.
 
 #include <algorithm>
 #include <cmath>
