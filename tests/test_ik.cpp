@@ -316,3 +316,46 @@ TEST_CASE("IK rejects bad input with a typed error and does not solve", "[ik][er
   REQUIRE_FALSE(wrong_size);
   CHECK(wrong_size.error().code == duet::InputErrorCode::wrong_size);
 }
+
+TEST_CASE("A kept IK result is refilled from scratch on every solve, and kept as it was on error", "[ik][dynamic]") {
+  std::mt19937_64 rng(duet::test::seed() + 7);
+  const auto chain = gen3();
+  auto dynamic = duet::load_chain(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(dynamic);
+  duet::LevenbergMarquardt<7> fixed_ik(chain, untimed());               // the fixed-size code as the oracle
+  duet::LevenbergMarquardt<Eigen::Dynamic> fresh_ik(*dynamic, untimed());  // the value-returning form
+  duet::LevenbergMarquardt<Eigen::Dynamic> kept_ik(*dynamic, untimed());
+  duet::Gen3Data data(chain);
+  duet::IkResult<Eigen::Dynamic> kept;
+  Eigen::Isometry3d unreachable = Eigen::Isometry3d::Identity();
+  unreachable.translation() << 2.0, 0.0, 0.5;
+  for (int k = 0; k < 40; ++k) {
+    // Unreachable targets in between leave restarts and errors that the next solve must not inherit.
+    const Problem problem = random_problem(chain, data, rng);
+    const Eigen::Isometry3d& target = k % 4 == 3 ? unreachable : problem.base_T_target;
+    const Eigen::VectorXd seed = problem.q_seed;
+    const auto expected = fixed_ik.solve(target, problem.q_seed);
+    const auto fresh = fresh_ik.solve(target, seed);
+    REQUIRE(expected);
+    REQUIRE(fresh);
+    REQUIRE(kept_ik.solve(target, seed, kept));
+    CAPTURE(k);
+    CHECK(kept.status == fresh->status);
+    CHECK(kept.iterations == fresh->iterations);
+    CHECK(kept.restarts == fresh->restarts);
+    CHECK(kept.q == fresh->q);
+    CHECK(kept.position_error == fresh->position_error);
+    CHECK(kept.rotation_error == fresh->rotation_error);
+    CHECK(kept.status == expected->status);
+    if (expected->converged()) CHECK((kept.q - expected->q).norm() < 1e-6);
+  }
+  const duet::IkResult<Eigen::Dynamic> before = kept;
+  Eigen::VectorXd nan_seed = Eigen::VectorXd::Zero(7);
+  nan_seed[1] = std::numeric_limits<double>::quiet_NaN();
+  const auto rejected = kept_ik.solve(Eigen::Isometry3d::Identity(), nan_seed, kept);
+  REQUIRE_FALSE(rejected);
+  CHECK(rejected.error().what() == "q_seed[1]: not finite");
+  CHECK(kept.q == before.q);
+  CHECK(kept.status == before.status);
+  CHECK(kept.iterations == before.iterations);
+}

@@ -7,6 +7,7 @@
 #undef NDEBUG
 #define EIGEN_RUNTIME_NO_MALLOC
 #include <atomic>
+#include <chrono>
 #include <cstdlib>
 #include <new>
 #include <random>
@@ -52,20 +53,13 @@ namespace {
 /// Allocations made by `work` through operator new, with Eigen's heap
 /// forbidden meanwhile (a forbidden Eigen allocation aborts the test).
 template <class F>
-long allocations_during(F&& work, bool eigen_guard = true) {
-  Eigen::internal::set_is_malloc_allowed(!eigen_guard);
+long allocations_during(F&& work) {
+  Eigen::internal::set_is_malloc_allowed(false);
   const long before = g_allocations.load();
   work();
   const long after = g_allocations.load();
   Eigen::internal::set_is_malloc_allowed(true);
   return after - before;
-}
-/// The same, without Eigen's guard: for dynamic-size IK and resolved-rate
-/// calls, whose results carry their own VectorXd (Eigen's malloc, which
-/// operator new does not see). Known gap: those calls do allocate.
-template <class F>
-long operator_new_allocations_during(F&& work) {
-  return allocations_during(std::forward<F>(work), false);
 }
 
 template <int N>
@@ -118,7 +112,8 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
   auto chain = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   REQUIRE(chain);
   duet::IkConfig config;
-  config.joint_limit_null_space_gain = 0.5;  // the optional path too
+  config.timeout = std::chrono::seconds(10);  // behaviour, not speed: a busy machine must not miss a solve
+  config.joint_limit_null_space_gain = 0.5;   // the optional path too
   duet::LevenbergMarquardt<7, duet::damping::Adaptive> ik(*chain, config);
   duet::LevenbergMarquardt<7, duet::damping::Sugihara> ik_default(*chain);
   duet::ResolvedRate<7> rrmc(*chain);
@@ -153,11 +148,18 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
   duet::LevenbergMarquardt<Eigen::Dynamic> dynamic_ik(*dynamic, config);
   duet::ResolvedRate<Eigen::Dynamic> dynamic_rrmc(*dynamic);
   std::vector<Eigen::VectorXd> dynamic_seeds(seeds.begin(), seeds.end());
+  // Their results own a VectorXd, so they are solved into results that
+  // keep their storage from call to call.
+  duet::IkResult<Eigen::Dynamic> dynamic_solution;
+  duet::ResolvedRateResult<Eigen::Dynamic> dynamic_step;
+  dynamic_solution.q.resize(7);
+  dynamic_step.qd.resize(7);
   int dynamic_converged = 0;
-  CHECK(operator_new_allocations_during([&] {
+  CHECK(allocations_during([&] {
           for (std::size_t i = 0; i < targets.size(); ++i) {
-            dynamic_converged += dynamic_ik.solve(targets[i], dynamic_seeds[i])->converged();
-            dynamic_converged += dynamic_rrmc.step(dynamic_seeds[i], targets[i]).has_value();
+            dynamic_converged += dynamic_ik.solve(targets[i], dynamic_seeds[i], dynamic_solution).has_value() &&
+                                 dynamic_solution.converged();
+            dynamic_converged += dynamic_rrmc.step(dynamic_seeds[i], targets[i], dynamic_step).has_value();
           }
         }) == 0);
   CHECK(dynamic_converged == 100);
@@ -176,9 +178,14 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
     const Eigen::VectorXd q_seed = duet::test::random_configuration(*chain_c, rng);
     duet::forward_kinematics(*chain_c, data_c, q_target);
     const Eigen::Isometry3d target_c = data_c.base_T_tool;
+    duet::IkResult<Eigen::Dynamic> solution_c;
+    duet::ResolvedRateResult<Eigen::Dynamic> step_c;
+    solution_c.q.resize(chain_c->dofs());
+    step_c.qd.resize(chain_c->dofs());
     bool solved = false;
-    CHECK(operator_new_allocations_during([&] {
-            solved = ik_c.solve(target_c, q_seed).has_value() && rrmc_c.step(q_seed, target_c).has_value();
+    CHECK(allocations_during([&] {
+            solved = ik_c.solve(target_c, q_seed, solution_c).has_value() &&
+                     rrmc_c.step(q_seed, target_c, step_c).has_value();
           }) == 0);
     CHECK(solved);
   }

@@ -191,3 +191,46 @@ TEST_CASE("RRMC rejects bad input with a typed error", "[rrmc][errors]") {
   target.linear() = Eigen::Matrix3d::Identity() * 2.0;
   CHECK(rrmc.step(Gen3Vector::Zero(), target).error().code == duet::InputErrorCode::not_a_rotation);
 }
+
+TEST_CASE("A kept RRMC result is refilled on every step, and kept as it was on error", "[rrmc][dynamic]") {
+  std::mt19937_64 rng(duet::test::seed() + 3);
+  const auto chain = gen3();
+  auto dynamic = duet::load_chain(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  REQUIRE(dynamic);
+  duet::ResolvedRate<7> fixed_rrmc(chain);  // the fixed-size code as the oracle
+  duet::ResolvedRate<Eigen::Dynamic> kept_rrmc(*dynamic);
+  duet::ResolvedRateResult<Eigen::Dynamic> kept;
+  int limited = 0;
+  for (int k = 0; k < 200; ++k) {
+    Gen3Vector q;
+    duet::detail::random_configuration(chain, rng, q);
+    if (k % 3 == 0) q[3] = chain.q_max()[3] - 1e-3;  // at a limit now and then: limited_by and limiting_joint set
+    // Far targets saturate, near ones do not: nothing of one step may stay in the next.
+    Eigen::Isometry3d target = nearby_target(chain, q, rng);
+    if (k % 2 == 0) target.translation() += Eigen::Vector3d(0.3, -0.2, 0.1);
+    const auto expected = fixed_rrmc.step(q, target);
+    REQUIRE(expected);
+    const Eigen::VectorXd q_dynamic = q;
+    REQUIRE(kept_rrmc.step(q_dynamic, target, kept));
+    CAPTURE(k);
+    CHECK((kept.qd - expected->qd).norm() < 1e-9);
+    CHECK(kept.limited_by == expected->limited_by);
+    CHECK(kept.limiting_joint == expected->limiting_joint);
+    CHECK(kept.achieved_ratio == Approx(expected->achieved_ratio).margin(1e-9));
+    CHECK(kept.manipulability == Approx(expected->manipulability).margin(1e-12));
+    CHECK((kept.pose_error - expected->pose_error).norm() < 1e-12);
+    CHECK((kept.twist_achieved - expected->twist_achieved).norm() < 1e-9);
+    limited += kept.limited_by != duet::StepLimit::none;
+  }
+  CHECK(limited > 50);
+  CHECK(limited < 200);
+  const duet::ResolvedRateResult<Eigen::Dynamic> before = kept;
+  Eigen::VectorXd q_nan = Eigen::VectorXd::Zero(7);
+  q_nan[5] = std::numeric_limits<double>::quiet_NaN();
+  const auto rejected = kept_rrmc.step(q_nan, Eigen::Isometry3d::Identity(), kept);
+  REQUIRE_FALSE(rejected);
+  CHECK(rejected.error().what() == "q[5]: not finite");
+  CHECK(kept.qd == before.qd);
+  CHECK(kept.limited_by == before.limited_by);
+  CHECK(kept.pose_error == before.pose_error);
+}

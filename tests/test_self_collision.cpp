@@ -4,7 +4,9 @@
 // at each other and into the torso.
 
 #include <cmath>
+#include <memory>
 #include <random>
+#include <stdexcept>
 
 #include <catch2/catch.hpp>
 #include <fcl/narrowphase/distance.h>
@@ -247,6 +249,45 @@ TEST_CASE("Dual-arm pass: culling never hides a near pair; NaN poses collide", "
   ql[2] = std::nan("");
   CHECK_FALSE(r.pass(ql, qr, influence));
   CHECK(r.data.colliding_pairs > 0);
+}
+
+namespace {
+/// Stand-ins for FCL going wrong: a geometry whose query throws, and one FCL
+/// has no distance function for (it then returns DBL_MAX with no points).
+struct ThrowingGeometry final : fcl::CollisionGeometryd {
+  void computeLocalAABB() override {}
+  fcl::NODE_TYPE getNodeType() const override { throw std::runtime_error("injected FCL failure"); }
+};
+struct UnsupportedGeometry final : fcl::CollisionGeometryd {
+  void computeLocalAABB() override {}
+  fcl::NODE_TYPE getNodeType() const override { return fcl::BV_UNKNOWN; }
+};
+}  // namespace
+
+TEST_CASE("Dual-arm pass: an FCL query that throws or returns nonsense counts as a collision", "[collision][fcl]") {
+  Robot& r = robot();
+  Vector7 ql, qr;
+  arms_forward(ql, qr);
+  REQUIRE(r.pass(ql, qr, 10.0));  // every pair queried, none colliding
+  const std::size_t p = static_cast<std::size_t>(r.data.closest_pair);
+  const auto a = static_cast<std::size_t>(r.model.pairs()[p].a);
+  const auto original = r.data.shapes[a];
+  for (const auto& broken : {std::shared_ptr<fcl::CollisionGeometryd>(std::make_shared<ThrowingGeometry>()),
+                             std::shared_ptr<fcl::CollisionGeometryd>(std::make_shared<UnsupportedGeometry>())}) {
+    r.data.shapes[a] = broken;
+    CHECK_FALSE(r.pass(ql, qr, 10.0));
+    CHECK(r.data.pairs[p].status == duet::PairStatus::query_failed);
+    CHECK(r.data.pairs[p].collides());
+    // The damper turns it into a stop, whatever was asked.
+    duet::SelfCollisionDamper<7> damper(r.model, 7);
+    Vector14 qd = Vector14::Constant(0.3);
+    const auto result = damper.apply(r.model, r.data, r.arms, r.left, r.right, qd, 1e-3);
+    CHECK(result.collision);
+    CHECK(result.scale == 0.0);
+    CHECK(qd.isZero(0.0));
+  }
+  r.data.shapes[a] = original;
+  CHECK(r.pass(ql, qr, 10.0));  // nothing else was left broken
 }
 
 namespace {

@@ -73,7 +73,8 @@ struct IkResult {
 };
 
 /// Levenberg–Marquardt IK with damping policy `Damping`. Owns its
-/// workspace: after construction, `solve` allocates nothing.
+/// workspace: after construction, `solve` allocates nothing (at dynamic
+/// size, the form that solves into a kept result).
 ///
 /// Each step solves (Jᵀ W J + λ I) Δq = Jᵀ W e and keeps it only if the
 /// error falls. Limited joints are projected into their limits, and a joint
@@ -101,6 +102,7 @@ class LevenbergMarquardt {
         null_motion_(chain.dofs()),
         null_gradient_(chain.dofs()),
         frozen_(chain.dofs()),
+        weighted_J_(6, chain.dofs()),
         hessian_(chain.dofs(), chain.dofs()),
         llt_(chain.dofs()),
         rng_(config.random_seed) {}
@@ -117,13 +119,25 @@ class LevenbergMarquardt {
   template <class Derived>
   [[nodiscard]] std::expected<IkResult<N>, InputError> solve(const Eigen::Isometry3d& base_T_target,
                                                              const Eigen::MatrixBase<Derived>& q_seed) noexcept {
+    IkResult<N> result;
+    if (auto ok = solve(base_T_target, q_seed, result); !ok) return std::unexpected(ok.error());
+    return result;
+  }
+
+  /// The same solve written into `result`, which keeps its storage from
+  /// call to call: with N = Eigen::Dynamic this is the form that allocates
+  /// nothing once `result.q` has its size. On error `result` is left as it was.
+  template <class Derived>
+  std::expected<void, InputError> solve(const Eigen::Isometry3d& base_T_target,
+                                        const Eigen::MatrixBase<Derived>& q_seed, IkResult<N>& result) noexcept {
     if (auto ok = validate_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
     if (auto ok = validate_joint_vector(q_seed, chain_->dofs(), "q_seed"); !ok)
       return std::unexpected(ok.error());
 
     const auto deadline = Clock::now() + config_.timeout;
     rng_.seed(config_.random_seed);  // the same question always gets the same answer
-    IkResult<N> result;
+    result.position_error = result.rotation_error = std::numeric_limits<double>::infinity();
+    result.iterations = result.restarts = 0;
     q_best_ = q_seed;
     detail::clamp_to_limits(*chain_, q_best_);
     double best_E = std::numeric_limits<double>::infinity();
@@ -174,7 +188,7 @@ class LevenbergMarquardt {
     else if (out_of_time) result.status = IkStatus::deadline;
     else if (out_of_reach || every_attempt_stalled) result.status = IkStatus::unreachable;
     else result.status = IkStatus::iteration_limit;
-    return result;
+    return {};
   }
 
  private:
@@ -284,9 +298,11 @@ class LevenbergMarquardt {
   void compute_step(const Vector6d& e, double lambda) noexcept {
     const auto& J = current_->base_J_tool;
     const int n = chain_->dofs();
-    const auto WJ = config_.weights.asDiagonal() * J;
-    gradient_.noalias() = WJ.transpose() * e;
-    hessian_.noalias() = J.transpose() * WJ;
+    // Into a buffer, and a coefficient-wise product: at dynamic size Eigen
+    // would otherwise make a temporary and a blocked product, both on the heap.
+    weighted_J_.noalias() = config_.weights.asDiagonal() * J;
+    gradient_.noalias() = weighted_J_.transpose() * e;
+    hessian_.noalias() = J.transpose().lazyProduct(weighted_J_);
     hessian_.diagonal().array() += lambda;
     llt_.compute(hessian_);
     step_ = llt_.solve(gradient_);
@@ -330,7 +346,8 @@ class LevenbergMarquardt {
     null_gradient_.noalias() = J.transpose() * config_.weights.cwiseProduct(Jv);
     for (int i = 0; i < chain_->dofs(); ++i)
       if (frozen_[i]) null_gradient_[i] = 0.0;
-    step_ += null_motion_ - llt_.solve(null_gradient_);
+    llt_.solveInPlace(null_gradient_);  // in place: no temporary at dynamic size
+    step_ += null_motion_ - null_gradient_;
   }
 
   const Chain<N>* chain_;
@@ -350,6 +367,7 @@ class LevenbergMarquardt {
   JointVector null_motion_;
   JointVector null_gradient_;
   Eigen::Matrix<bool, N, 1> frozen_;
+  typename KinematicsData<N>::Jacobian weighted_J_;  ///< W J (6 × N)
   JointMatrix hessian_;
   Eigen::LLT<JointMatrix> llt_;
   std::mt19937_64 rng_;

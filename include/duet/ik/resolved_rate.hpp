@@ -80,7 +80,8 @@ struct ResolvedRateResult {
 };
 
 /// One resolved-rate step per call. Owns its workspace: allocation-free
-/// after construction, noexcept; bad input is a typed error, never motion.
+/// after construction (at dynamic size, the form that steps into a kept
+/// result), noexcept; bad input is a typed error, never motion.
 template <int N>
 class ResolvedRate {
  public:
@@ -103,10 +104,22 @@ class ResolvedRate {
   template <class Derived>
   [[nodiscard]] std::expected<ResolvedRateResult<N>, InputError> step(
       const Eigen::MatrixBase<Derived>& q, const Eigen::Isometry3d& base_T_target) noexcept {
+    ResolvedRateResult<N> out;
+    if (auto ok = step(q, base_T_target, out); !ok) return std::unexpected(ok.error());
+    return out;
+  }
+
+  /// The same step written into `out`, which keeps its storage from call to
+  /// call: with N = Eigen::Dynamic this is the form that allocates nothing
+  /// once `out.qd` has its size. On error `out` is left as it was.
+  template <class Derived>
+  std::expected<void, InputError> step(const Eigen::MatrixBase<Derived>& q, const Eigen::Isometry3d& base_T_target,
+                                       ResolvedRateResult<N>& out) noexcept {
     if (auto ok = validate_joint_vector(q, chain_->dofs(), "q"); !ok) return std::unexpected(ok.error());
     if (auto ok = validate_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
     const int n = chain_->dofs();
-    ResolvedRateResult<N> out;
+    out.limited_by = StepLimit::none;
+    out.limiting_joint = -1;
     compute_tool_jacobian(*chain_, data_, q);
     const auto& J = data_.base_J_tool;
 
@@ -184,7 +197,7 @@ class ResolvedRate {
 
     out.twist_achieved.noalias() = J * out.qd;
     out.achieved_ratio = achieved_ratio(out.twist_commanded, out.twist_achieved);
-    return out;
+    return {};
   }
 
  private:
@@ -214,7 +227,7 @@ class ResolvedRate {
 
   /// q̇ = J_freeᵀ (J_free J_freeᵀ + λ I)⁻¹ t: the 6 × 6 form, cheaper than N × N.
   void solve_dls(const Vector6d& twist, double lambda, JointVector& qd) noexcept {
-    JJt_.noalias() = J_free_ * J_free_.transpose();
+    JJt_.noalias() = J_free_.lazyProduct(J_free_.transpose());  // coefficient-wise: no heap at dynamic size
     JJt_.diagonal().array() += lambda;
     ldlt_.compute(JJt_);
     const Vector6d y = ldlt_.solve(twist);

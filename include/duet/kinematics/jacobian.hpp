@@ -35,9 +35,10 @@ void compute_tool_jacobian(const Chain<N>& chain, KinematicsData<N>& data,
 template <int N>
 void tool_jacobian_in_tool_frame(KinematicsData<N>& data) noexcept {
   const Eigen::Matrix3d tool_R_base = data.base_T_tool.linear().transpose();
-  data.tool_J_tool.template topRows<3>().noalias() = tool_R_base * data.base_J_tool.template topRows<3>();
+  // Coefficient-wise products: a blocked one would use the heap for long dynamic-size chains.
+  data.tool_J_tool.template topRows<3>().noalias() = tool_R_base.lazyProduct(data.base_J_tool.template topRows<3>());
   data.tool_J_tool.template bottomRows<3>().noalias() =
-      tool_R_base * data.base_J_tool.template bottomRows<3>();
+      tool_R_base.lazyProduct(data.base_J_tool.template bottomRows<3>());
 }
 
 }  // namespace duet
