@@ -75,8 +75,8 @@ class TimestampBuffer {
     }
     if (newest_stamp() - stamp > config_.reorder_window) return InsertStatus::rejected_clock_jump;
     const std::size_t i = lower_bound(stamp);
-    if (i < size_ && at(i).stamp == stamp) {
-      at(i).value = value;
+    if (i < size_ && stamp_at(i) == stamp) {
+      values_[slot(i)] = value;
       return InsertStatus::replaced;
     }
     if (i == 0 && size_ == Capacity) return InsertStatus::rejected_too_old;
@@ -103,21 +103,21 @@ class TimestampBuffer {
       return out;
     }
     const std::size_t i = lower_bound(t);
-    const Entry& after = at(i);
-    if (after.stamp == t) {
+    const time_point after = stamp_at(i);
+    if (after == t) {
       out.status = LookupStatus::exact;
-      out.value = after.value;
+      out.value = values_[slot(i)];
       return out;
     }
-    const Entry& before = at(i - 1);
-    out.age = t - before.stamp;
-    if (after.stamp - before.stamp > config_.max_gap) {
+    const time_point before = stamp_at(i - 1);
+    out.age = t - before;
+    if (after - before > config_.max_gap) {
       out.status = LookupStatus::gap_too_large;
       return out;
     }
-    const double s = std::chrono::duration<double>(t - before.stamp) / std::chrono::duration<double>(after.stamp - before.stamp);
+    const double s = std::chrono::duration<double>(t - before) / std::chrono::duration<double>(after - before);
     out.status = LookupStatus::interpolated;
-    out.value = Interpolation<T>::interpolate(before.value, after.value, s);
+    out.value = Interpolation<T>::interpolate(values_[slot(i - 1)], values_[slot(i)], s);
     return out;
   }
 
@@ -125,25 +125,21 @@ class TimestampBuffer {
   [[nodiscard]] static constexpr std::size_t capacity() noexcept { return Capacity; }
   [[nodiscard]] bool empty() const noexcept { return size_ == 0; }
   /// Stamps of the oldest and newest samples; call only when not empty.
-  [[nodiscard]] time_point oldest_stamp() const noexcept { return at(0).stamp; }
-  [[nodiscard]] time_point newest_stamp() const noexcept { return at(size_ - 1).stamp; }
+  [[nodiscard]] time_point oldest_stamp() const noexcept { return stamp_at(0); }
+  [[nodiscard]] time_point newest_stamp() const noexcept { return stamp_at(size_ - 1); }
   /// The i-th sample from the oldest (i < size()).
-  [[nodiscard]] time_point stamp(std::size_t i) const noexcept { return at(i).stamp; }
-  [[nodiscard]] const T& value(std::size_t i) const noexcept { return at(i).value; }
+  [[nodiscard]] time_point stamp(std::size_t i) const noexcept { return stamp_at(i); }
+  [[nodiscard]] const T& value(std::size_t i) const noexcept { return values_[slot(i)]; }
   void clear() noexcept { head_ = size_ = 0; }
 
  private:
-  struct Entry {
-    time_point stamp{};
-    T value{};
-  };
-
   static constexpr std::size_t wrap(std::size_t i) noexcept {
     if constexpr ((Capacity & (Capacity - 1)) == 0) return i & (Capacity - 1);
     else return i % Capacity;
   }
-  Entry& at(std::size_t i) noexcept { return ring_[wrap(head_ + i)]; }
-  const Entry& at(std::size_t i) const noexcept { return ring_[wrap(head_ + i)]; }
+  /// Where the sample with logical index i (0: the oldest) sits in the ring.
+  std::size_t slot(std::size_t i) const noexcept { return wrap(head_ + i); }
+  time_point stamp_at(std::size_t i) const noexcept { return stamps_[slot(i)]; }
 
   /// First logical index whose stamp is not before t. Branch-free halving
   /// (the compiler emits a conditional move), since a lookup's comparisons
@@ -153,10 +149,10 @@ class TimestampBuffer {
     std::size_t base = 0;
     for (std::size_t n = size_; n > 1;) {
       const std::size_t half = n / 2;
-      base = at(base + half - 1).stamp < t ? base + half : base;
+      base = stamp_at(base + half - 1) < t ? base + half : base;
       n -= half;
     }
-    return base + (at(base).stamp < t ? 1 : 0);
+    return base + (stamp_at(base) < t ? 1 : 0);
   }
 
   void push_back(time_point stamp, const T& value) noexcept {
@@ -164,19 +160,27 @@ class TimestampBuffer {
       head_ = wrap(head_ + 1);
       --size_;
     }
-    at(size_) = Entry{stamp, value};
+    stamps_[slot(size_)] = stamp;
+    values_[slot(size_)] = value;
     ++size_;
   }
 
   /// Inserts at logical index i, shifting the newer samples up by one.
   void insert_at(std::size_t i, time_point stamp, const T& value) noexcept {
-    for (std::size_t k = size_; k > i; --k) at(k) = at(k - 1);
-    at(i) = Entry{stamp, value};
+    for (std::size_t k = size_; k > i; --k) {
+      stamps_[slot(k)] = stamps_[slot(k - 1)];
+      values_[slot(k)] = values_[slot(k - 1)];
+    }
+    stamps_[slot(i)] = stamp;
+    values_[slot(i)] = value;
     ++size_;
   }
 
   Config config_{};
-  std::array<Entry, Capacity> ring_{};
+  // Stamps apart from the values: the binary search then walks 8 bytes a
+  // sample, not sizeof(T) + 8, and stays in the L1 cache.
+  std::array<time_point, Capacity> stamps_{};
+  std::array<T, Capacity> values_{};
   std::size_t head_ = 0;
   std::size_t size_ = 0;
 };
