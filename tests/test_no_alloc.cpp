@@ -11,7 +11,6 @@
 #include <cstdlib>
 #include <new>
 #include <random>
-#include <utility>
 #include <vector>
 
 #include <catch2/catch.hpp>

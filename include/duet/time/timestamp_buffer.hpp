@@ -75,7 +75,7 @@ class TimestampBuffer {
     }
     if (newest_stamp() - stamp > config_.reorder_window) return InsertStatus::rejected_clock_jump;
     const std::size_t i = lower_bound(stamp);
-    if (i < size_ && stamp_at(i) == stamp) {
+    if (i < size_ && this->stamp(i) == stamp) {
       values_[slot(i)] = value;
       return InsertStatus::replaced;
     }
@@ -103,13 +103,13 @@ class TimestampBuffer {
       return out;
     }
     const std::size_t i = lower_bound(t);
-    const time_point after = stamp_at(i);
+    const time_point after = stamp(i);
     if (after == t) {
       out.status = LookupStatus::exact;
       out.value = values_[slot(i)];
       return out;
     }
-    const time_point before = stamp_at(i - 1);
+    const time_point before = stamp(i - 1);
     out.age = t - before;
     if (after - before > config_.max_gap) {
       out.status = LookupStatus::gap_too_large;
@@ -125,10 +125,10 @@ class TimestampBuffer {
   [[nodiscard]] static constexpr std::size_t capacity() noexcept { return Capacity; }
   [[nodiscard]] bool empty() const noexcept { return size_ == 0; }
   /// Stamps of the oldest and newest samples; call only when not empty.
-  [[nodiscard]] time_point oldest_stamp() const noexcept { return stamp_at(0); }
-  [[nodiscard]] time_point newest_stamp() const noexcept { return stamp_at(size_ - 1); }
+  [[nodiscard]] time_point oldest_stamp() const noexcept { return stamp(0); }
+  [[nodiscard]] time_point newest_stamp() const noexcept { return stamp(size_ - 1); }
   /// The i-th sample from the oldest (i < size()).
-  [[nodiscard]] time_point stamp(std::size_t i) const noexcept { return stamp_at(i); }
+  [[nodiscard]] time_point stamp(std::size_t i) const noexcept { return stamps_[slot(i)]; }
   [[nodiscard]] const T& value(std::size_t i) const noexcept { return values_[slot(i)]; }
   void clear() noexcept { head_ = size_ = 0; }
 
@@ -139,7 +139,6 @@ class TimestampBuffer {
   }
   /// Where the sample with logical index i (0: the oldest) sits in the ring.
   std::size_t slot(std::size_t i) const noexcept { return wrap(head_ + i); }
-  time_point stamp_at(std::size_t i) const noexcept { return stamps_[slot(i)]; }
 
   /// First logical index whose stamp is not before t. Branch-free halving
   /// (the compiler emits a conditional move), since a lookup's comparisons
@@ -149,10 +148,10 @@ class TimestampBuffer {
     std::size_t base = 0;
     for (std::size_t n = size_; n > 1;) {
       const std::size_t half = n / 2;
-      base = stamp_at(base + half - 1) < t ? base + half : base;
+      base = stamp(base + half - 1) < t ? base + half : base;
       n -= half;
     }
-    return base + (stamp_at(base) < t ? 1 : 0);
+    return base + (stamp(base) < t ? 1 : 0);
   }
 
   void push_back(time_point stamp, const T& value) noexcept {
@@ -160,16 +159,18 @@ class TimestampBuffer {
       head_ = wrap(head_ + 1);
       --size_;
     }
-    stamps_[slot(size_)] = stamp;
-    values_[slot(size_)] = value;
+    const std::size_t last = slot(size_);
+    stamps_[last] = stamp;
+    values_[last] = value;
     ++size_;
   }
 
   /// Inserts at logical index i, shifting the newer samples up by one.
   void insert_at(std::size_t i, time_point stamp, const T& value) noexcept {
     for (std::size_t k = size_; k > i; --k) {
-      stamps_[slot(k)] = stamps_[slot(k - 1)];
-      values_[slot(k)] = values_[slot(k - 1)];
+      const std::size_t to = slot(k), from = slot(k - 1);
+      stamps_[to] = stamps_[from];
+      values_[to] = values_[from];
     }
     stamps_[slot(i)] = stamp;
     values_[slot(i)] = value;
