@@ -13,7 +13,6 @@ option(DUET_BUILD_FUZZERS "Build duet's libFuzzer targets (needs clang)" OFF)
 option(DUET_INSTALL "Generate duet's install rules" ${PROJECT_IS_TOP_LEVEL})
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-find_package(fcl 0.7 REQUIRED)
 find_package(urdfdom REQUIRED)
 
 add_library(duet INTERFACE)
@@ -22,7 +21,9 @@ target_include_directories(duet INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_features(duet INTERFACE cxx_std_23)
-target_link_libraries(duet INTERFACE Eigen3::Eigen fcl urdfdom::urdfdom_model)
+# No FCL: its GJK over-estimates capsule–box distances (the unsafe
+# direction), so duet computes its primitives' distances in closed form.
+target_link_libraries(duet INTERFACE Eigen3::Eigen urdfdom::urdfdom_model)
 
 # Robot descriptions shipped with the library (Gen3, the dual-arm robot).
 set(DUET_ROBOTS_DIR "${CMAKE_CURRENT_SOURCE_DIR}/examples/robots")

@@ -1,8 +1,8 @@
 // A full self-collision pass over every pair of the dual-arm robot at seeded
 // random configurations: placing the geometries, culling by separation bounds and
-// FCL distances for the pairs inside the influence distance, then the
+// exact distances for the pairs inside the influence distance, then the
 // damper rows for both arms (14 joints). Mean and p99 per pass, with the
-// number of pairs that went through FCL.
+// number of pairs whose exact distance was computed.
 //
 //   bench_collision
 
@@ -29,10 +29,9 @@ int main() {
   if (!robot) return 1;
   const auto model = duet::CollisionModel::build(*description, *robot, *allowed);
   if (!model) return 1;
-  duet::CollisionData data(*model);
   duet::KinematicsData<7> left(robot->left), right(robot->right);
-  duet::SelfCollisionDamper<7> damper(*model, 7);
-  const double influence = damper.config().influence_distance;
+  auto damper = *duet::SelfCollisionDamper<7>::create(*model, 7);
+  duet::CollisionData data = damper.make_data(*model);  // culls at the damper's influence distance
 
   std::mt19937_64 rng(20261212ULL);
   std::vector<Eigen::Matrix<double, 7, 1>> qs_left(4096), qs_right(4096);
@@ -49,7 +48,7 @@ int main() {
     duet::forward_kinematics(robot->right, right, qs_right[k]);
     duet::update_link_frames(robot->right, right);
     duet::place_geometries(*model, data, *robot, left, right);
-    colliding += !duet::compute_distances(*model, data, influence);
+    colliding += !duet::compute_distances(*model, data);
     near += data.near_pairs;
     ++passes;
     if (with_damper) {
@@ -74,14 +73,14 @@ int main() {
   const auto free_stats = duet::bench::side_by_side(
       {[&](int i) { pass(free_configurations[static_cast<std::size_t>(i % n_free)], false); }}, n_free, 16, 5000);
   const double near_free = static_cast<double>(near) / static_cast<double>(passes);
-  std::printf("%zu geometries, %zu pairs checked per pass (of %zu without the allowed list)\n",
+  std::fprintf(stderr, "%zu geometries, %zu pairs checked per pass (of %zu without the allowed list)\n",
               model->geometries().size(), model->pairs().size(),
               duet::CollisionModel::build(*description, *robot)->pairs().size());
   duet::bench::print_row("full pass (FK, place, distances)", stats[0]);
   duet::bench::print_row("full pass + damper (14 joints)", stats[1]);
-  std::printf("  pairs through FCL per pass: %.2f on average; passes in collision: %.1f %%\n", near_all,
+  std::fprintf(stderr, "  pairs with an exact distance per pass: %.2f on average; passes in collision: %.1f %%\n", near_all,
               colliding_share);
   duet::bench::print_row("full pass, collision-free configurations only", free_stats[0]);
-  std::printf("  pairs through FCL per pass: %.2f on average (%d configurations)\n", near_free, n_free);
+  std::fprintf(stderr, "  pairs with an exact distance per pass: %.2f on average (%d configurations)\n", near_free, n_free);
   return 0;
 }

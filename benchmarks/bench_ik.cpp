@@ -131,7 +131,7 @@ Solve kdl_solver(KDL::ChainIkSolverPos& solver) {
 }
 
 void print(const Row& row) {
-  std::printf("%s: success %.2f %%, mean %.1f us, median %.1f us, p99 %.1f us, max %.1f us\n", row.name.c_str(),
+  std::fprintf(stderr, "%s: success %.2f %%, mean %.1f us, median %.1f us, p99 %.1f us, max %.1f us\n", row.name.c_str(),
               row.success_percent, row.us.mean_ns, row.us.median_ns, row.us.p99_ns, row.us.max_ns);
 }
 
@@ -157,7 +157,7 @@ std::vector<Row> table(const std::string& title, const std::vector<const duet::C
     ok["kdl/lma"] += measure(chain, set, kdl_solver(*kdl.lma), us["kdl/lma"]);
     ok["kdl/nr_jl"] += measure(chain, set, kdl_solver(*kdl.nr_jl), us["kdl/nr_jl"]);
   }
-  std::printf("\n%s (%zu targets)\n", title.c_str(), total);
+  std::fprintf(stderr, "\n%s (%zu targets)\n", title.c_str(), total);
   std::vector<Row> rows;
   for (const std::string& name : order) {
     rows.push_back(Row{name, 100.0 * ok[name] / static_cast<double>(total), duet::bench::summarise(us[name])});
@@ -167,7 +167,7 @@ std::vector<Row> table(const std::string& title, const std::vector<const duet::C
     return a.us.mean_ns < b.us.mean_ns;
   });
   for (const Row& peer : {rows[4], rows[5]})
-    std::printf("ratio %s/%s: mean %.1fx, p99 %.1fx, success %+.2f points\n", peer.name.c_str(), best.name.c_str(),
+    std::fprintf(stderr, "ratio %s/%s: mean %.1fx, p99 %.1fx, success %+.2f points\n", peer.name.c_str(), best.name.c_str(),
                 peer.us.mean_ns / best.us.mean_ns, peer.us.p99_ns / best.us.p99_ns,
                 best.success_percent - peer.success_percent);
   return rows;
@@ -279,7 +279,7 @@ int targets_from(int& argc, char** argv) {
 int main(int argc, char** argv) {
   const int targets = targets_from(argc, argv);
   if (!duet::bench::run_registered_benchmarks(argc, argv)) return 1;
-  std::printf("\nseed %llu; times in microseconds per solve\n", bench_seed());
+  std::fprintf(stderr, "\nseed %llu; times in microseconds per solve\n", bench_seed());
 
   const duet::Gen3Chain gen3 = load_gen3();
   const KDL::Chain gen3_kdl = duet::test::kdl_chain_from_file(gen3_file(), "base_link", "tool_frame");
@@ -310,7 +310,7 @@ int main(int argc, char** argv) {
   duet::ResolvedRate<7> rrmc(gen3);
   const auto stats = duet::bench::side_by_side(
       {[&](int k) { benchmark::DoNotOptimize(rrmc.step(rate.q[k], rate.target[k])); }}, 1024, 1, 100000);
-  std::printf("\nrrmc step (Gen3, one arm): mean %.2f us, median %.2f us, p99 %.2f us, max %.2f us\n",
+  std::fprintf(stderr, "\nrrmc step (Gen3, one arm): mean %.2f us, median %.2f us, p99 %.2f us, max %.2f us\n",
               stats[0].mean_ns / 1000, stats[0].median_ns / 1000, stats[0].p99_ns / 1000, stats[0].max_ns / 1000);
   return 0;
 }

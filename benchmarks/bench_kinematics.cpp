@@ -35,7 +35,7 @@ struct Gen3Setup {
     Gen3Setup s{*chain, duet::test::kdl_chain_from_file(file, "base_link", "tool_frame"), {}, {}};
     const char* env = std::getenv("DUET_BENCH_SEED");
     const unsigned long long seed = env ? std::strtoull(env, nullptr, 10) : 20261212ULL;
-    std::printf("seed %llu\n", seed);
+    std::fprintf(stderr, "seed %llu\n", seed);
     std::mt19937_64 rng(seed);
     for (int i = 0; i < 1024; ++i) {
       duet::Gen3Chain::JointVector q;
@@ -118,7 +118,7 @@ void side_by_side_table() {
   KDL::Jacobian J(7);
   constexpr int batch = 32;
   constexpr int batches = 20000;
-  std::printf("\nside by side, Gen3 base_link -> tool_frame, %d batches of %d calls\n", batches, batch);
+  std::fprintf(stderr, "\nside by side, Gen3 base_link -> tool_frame, %d batches of %d calls\n", batches, batch);
 
   const auto fk_stats = duet::bench::side_by_side(
       {[&](int i) { duet::forward_kinematics(s.chain, data, s.q[i]); benchmark::DoNotOptimize(data.base_T_tool); },

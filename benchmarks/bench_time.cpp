@@ -45,7 +45,7 @@ const Setup& setup() {
     // 1 000 joint states at 1 kHz with jitter.
     for (int k = 0; k < 1000; ++k) {
       const auto stamp = start + std::chrono::microseconds(1000 * k + std::uniform_int_distribution<int>(-100, 100)(rng));
-      out.buffer.insert(stamp, JointState::Random());
+      out.buffer.insert(stamp, JointState::Random(), stamp);
     }
     std::uniform_int_distribution<long> t(1000, 998000);
     for (int q = 0; q < 4096; ++q) out.queries.push_back(start + std::chrono::microseconds(t(rng)) + std::chrono::nanoseconds(317));
@@ -67,7 +67,7 @@ void BM_buffer_insert_in_order(benchmark::State& state) {
   Clock::time_point t{};
   for (auto _ : state) {
     t += std::chrono::microseconds(1000);
-    benchmark::DoNotOptimize(buffer.insert(t, q));
+    benchmark::DoNotOptimize(buffer.insert(t, q, t));
   }
 }
 BENCHMARK(BM_buffer_insert_in_order);
@@ -87,7 +87,7 @@ void BM_two_arm_fsm_and_validation_tick(benchmark::State& state) {
   duet::DeadManFsm<> left, right;
   duet::PoseCommandValidator<> left_pose, right_pose;
   for (auto* fsm : {&left, &right}) {
-    fsm->robot_state_received();
+    fsm->robot_state_received(Clock::time_point{});
     fsm->enable_device(duet::EnablePosition::released);
     fsm->enable_device(duet::EnablePosition::middle);
   }
@@ -96,35 +96,52 @@ void BM_two_arm_fsm_and_validation_tick(benchmark::State& state) {
   for (auto _ : state) {
     now += std::chrono::milliseconds(1);
     target.translation().x() += 1e-5;
-    for (auto* fsm : {&left, &right}) fsm->heartbeat(now);
-    benchmark::DoNotOptimize(left_pose.check(now, target));
-    benchmark::DoNotOptimize(right_pose.check(now, target));
+    for (auto* fsm : {&left, &right}) {
+      fsm->robot_state_received(now);
+      benchmark::DoNotOptimize(fsm->heartbeat({.received_at = now, .stamp = now}));
+    }
+    benchmark::DoNotOptimize(left_pose.check(now, target, now));
+    benchmark::DoNotOptimize(right_pose.check(now, target, now));
     benchmark::DoNotOptimize(left.update(now, true));
     benchmark::DoNotOptimize(right.update(now, true));
   }
 }
 BENCHMARK(BM_two_arm_fsm_and_validation_tick);
 
-void BM_stop_profile_plan_14_joints(benchmark::State& state) {
+/// The stop is the limiter driven to zero: starting it copies the limiter's
+/// state, and each tick is one limiter tick with a zero command.
+duet::RateLimiter<14> make_stop_limiter() {
   using V14 = Eigen::Matrix<double, 14, 1>;
-  duet::StopProfile<14> stop(14);
-  const V14 v0 = V14::Random(), A = V14::Constant(8.6), J = V14::Constant(200.0);
+  duet::RateLimits<14> limits;
+  limits.position_min.setConstant(-10.0);
+  limits.position_max.setConstant(10.0);
+  limits.velocity_max.setConstant(1.3963);
+  limits.acceleration_max.setConstant(8.6);
+  limits.jerk_max.setConstant(200.0);
+  auto limiter = *duet::RateLimiter<14>::create(limits, 1e-3);
+  (void)limiter.reset(V14::Zero(), V14::Random(), V14::Zero());
+  return limiter;
+}
+
+void BM_stop_profile_plan_14_joints(benchmark::State& state) {
+  const auto limiter = make_stop_limiter();
+  duet::StopProfile<14> stop;
   for (auto _ : state) {
-    stop.start(v0, A, J);
-    benchmark::DoNotOptimize(stop.duration());
+    stop.start(limiter);
+    benchmark::DoNotOptimize(stop.finished());
   }
 }
 BENCHMARK(BM_stop_profile_plan_14_joints);
 
 void BM_stop_profile_tick_14_joints(benchmark::State& state) {
   using V14 = Eigen::Matrix<double, 14, 1>;
-  duet::StopProfile<14> stop(14);
-  stop.start(V14::Random(), V14::Constant(8.6), V14::Constant(200.0));
+  const auto limiter = make_stop_limiter();
+  duet::StopProfile<14> stop;
+  stop.start(limiter);
   V14 qd;
-  double t = 0;
   for (auto _ : state) {
-    t = t > stop.duration() ? 0.0 : t + 1e-3;
-    stop.velocity(t, qd);
+    if (stop.finished()) stop.start(limiter);
+    benchmark::DoNotOptimize(stop.tick(qd));
     benchmark::DoNotOptimize(qd);
   }
 }
@@ -196,7 +213,7 @@ int main(int argc, char** argv) {
       }},
       4096, 32, 20000);
   duet::bench::print_row("buffer lookup (1000 entries, interpolated)", stats[0]);
-  std::printf("interpolated lookups: %d of %d\n", found, 32 * 20000);
+  std::fprintf(stderr, "interpolated lookups: %d of %d\n", found, 32 * 20000);
 
   // The limiters per 1 kHz tick, both arms; the state runs on across calls
   // as it does in a control loop, so limited and free ticks mix as they come.
@@ -214,11 +231,11 @@ int main(int argc, char** argv) {
   };
   const auto limiter_stats = duet::bench::side_by_side({tick(limiters.smooth)}, 4096, 32, 20000);
   duet::bench::print_row("rate limiters, 14 joints, within limits", limiter_stats[0]);
-  std::printf("limited arm-ticks: %d of %d\n", limited, 2 * 32 * 20000);
+  std::fprintf(stderr, "limited arm-ticks: %d of %d\n", limited, 2 * 32 * 20000);
   limited = 0;
   for (auto& arm : limiters.arms) (void)arm.reset(JointState::Zero());
   const auto jumpy_stats = duet::bench::side_by_side({tick(limiters.jumpy)}, 4096, 32, 20000);
   duet::bench::print_row("rate limiters, 14 joints, naive operator", jumpy_stats[0]);
-  std::printf("limited arm-ticks: %d of %d\n", limited, 2 * 32 * 20000);
+  std::fprintf(stderr, "limited arm-ticks: %d of %d\n", limited, 2 * 32 * 20000);
   return 0;
 }

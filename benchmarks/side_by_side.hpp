@@ -3,6 +3,10 @@
 // of each contender alternate in one loop, so machine noise hits them alike.
 // A batch is timed as a whole (a clock read costs about as much as one FK),
 // so "p99" is the 99th percentile of per-call time over batches.
+//
+// stdout belongs to Google Benchmark (--benchmark_format=json must stay one
+// valid JSON document); the side-by-side tables and every other line go to
+// stderr.
 
 #include <algorithm>
 #include <chrono>
@@ -68,12 +72,12 @@ inline bool run_registered_benchmarks(int& argc, char** argv) {
 }
 
 inline void print_row(const std::string& name, const Stats& s) {
-  std::printf("%-22s mean %8.1f ns, median %8.1f ns, p99 %8.1f ns, max %9.1f ns\n", name.c_str(),
+  std::fprintf(stderr, "%-22s mean %8.1f ns, median %8.1f ns, p99 %8.1f ns, max %9.1f ns\n", name.c_str(),
               s.mean_ns, s.median_ns, s.p99_ns, s.max_ns);
 }
 
 inline void print_ratio(const std::string& what, const Stats& duet, const Stats& peer) {
-  std::printf("%-22s KDL/duet: mean %.1fx, median %.1fx, p99 %.1fx\n", what.c_str(),
+  std::fprintf(stderr, "%-22s KDL/duet: mean %.1fx, median %.1fx, p99 %.1fx\n", what.c_str(),
               peer.mean_ns / duet.mean_ns, peer.median_ns / duet.median_ns, peer.p99_ns / duet.p99_ns);
 }
 

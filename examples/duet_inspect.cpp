@@ -13,6 +13,8 @@
 #include <cmath>
 #include <iomanip>
 #include <iostream>
+#include <span>
+#include <sstream>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -42,17 +44,26 @@ std::string limit_text(double value) {
 }
 
 /// Every path from the root down to a leaf link is a chain a user may want.
-void collect_leaves(const urdf::Link& link, std::vector<std::string>& leaves) {
-  if (link.child_links.empty()) leaves.push_back(link.name);
-  for (const auto& child : link.child_links) collect_leaves(*child, leaves);
+/// Depth first with an explicit stack: a description may be thousands of
+/// links deep, and recursion would put each on the call stack.
+std::vector<std::string> collect_leaves(const urdf::Link& root) {
+  std::vector<std::string> leaves;
+  std::vector<const urdf::Link*> stack{&root};
+  while (!stack.empty()) {
+    const urdf::Link* link = stack.back();
+    stack.pop_back();
+    if (link->child_links.empty()) leaves.push_back(link->name);
+    for (auto child = link->child_links.rbegin(); child != link->child_links.rend(); ++child)
+      stack.push_back(child->get());
+  }
+  return leaves;
 }
 
 int check(const std::string& file) {
   auto description = duet::UrdfDescription::from_file(file);
   if (!description) return fail(description.error());
   const std::string root = description->root_link();
-  std::vector<std::string> leaves;
-  collect_leaves(*description->urdf().getRoot(), leaves);
+  const std::vector<std::string> leaves = collect_leaves(*description->urdf().getRoot());
   std::cout << file << ": robot '" << description->urdf().getName() << "', root link '" << root
             << "', " << leaves.size() << " chains\n";
   for (const std::string& leaf : leaves) {

@@ -8,7 +8,7 @@ packages=(
   # toolchain
   g++ cmake ninja-build git pkg-config ca-certificates
   # the library's own dependencies
-  libeigen3-dev libfcl-dev liburdfdom-dev
+  libeigen3-dev liburdfdom-dev
   # tests, the peer to compare with, benchmarks
   catch2 liborocos-kdl-dev libbenchmark-dev
   # libFuzzer target: g++ 12 has no libFuzzer and clang 14 cannot compile

@@ -2,8 +2,13 @@ find_package(Catch2 2 REQUIRED)
 find_package(orocos_kdl REQUIRED)
 include(Catch)
 
-set(DUET_KINOVA_REFERENCE_URDF "${PROJECT_SOURCE_DIR}/../shared/reference/kinova_gen3_7dof.urdf"
-    CACHE FILEPATH "Kinova's own Gen3 URDF, the oracle for gen3.urdf")
+# Kinova's own Gen3 URDF (BSD-3, with its licence), the oracle for gen3.urdf.
+# Kept in the repository so that a fresh clone runs the reference test; a
+# normal variable, so that a stale cache entry cannot point elsewhere.
+set(DUET_KINOVA_REFERENCE_URDF "${CMAKE_CURRENT_SOURCE_DIR}/reference/kinova_gen3_7dof.urdf")
+if(NOT EXISTS "${DUET_KINOVA_REFERENCE_URDF}")
+  message(FATAL_ERROR "Kinova's reference URDF is missing: ${DUET_KINOVA_REFERENCE_URDF}")
+endif()
 
 # Catch2's main, compiled once; the KDL oracle for every test that needs it.
 add_library(duet_test_support STATIC test_main.cpp)
@@ -13,27 +18,52 @@ target_compile_definitions(duet_test_support PUBLIC
   DUET_ROBOTS_DIR="${DUET_ROBOTS_DIR}"
   DUET_KINOVA_REFERENCE_URDF="${DUET_KINOVA_REFERENCE_URDF}")
 
+# duet_add_test(name [TIMEOUT seconds] sources...)
 function(duet_add_test name)
-  add_executable(${name} ${ARGN})
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "TIMEOUT" "")
+  add_executable(${name} ${arg_UNPARSED_ARGUMENTS})
   target_link_libraries(${name} PRIVATE duet_test_support)
-  catch_discover_tests(${name} TEST_PREFIX "${name}: ")
+  if(arg_TIMEOUT)
+    catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT ${arg_TIMEOUT})
+  else()
+    catch_discover_tests(${name} TEST_PREFIX "${name}: ")
+  endif()
 endfunction()
 
-duet_add_test(test_model test_urdf_errors.cpp)
+# The hostile-file tests run in well under a second; the timeout catches a
+# check that turns quadratic again (32 000 joints once took minutes).
+duet_add_test(test_model TIMEOUT 120 test_urdf_errors.cpp)
 duet_add_test(test_kinematics test_kinematics.cpp test_sincos.cpp)
 duet_add_test(test_ik test_ik.cpp test_resolved_rate.cpp)
 duet_add_test(test_time test_timestamp_buffer.cpp)
-duet_add_test(test_safety test_command_validation.cpp test_dead_man.cpp test_rate_limiter.cpp)
+duet_add_test(test_safety test_command_validation.cpp test_dead_man.cpp test_rate_limiter.cpp test_stop_profile.cpp)
 duet_add_test(test_collision test_self_collision.cpp)
+duet_add_test(test_control test_teleop_mapping.cpp)
 duet_add_test(test_spsc test_spsc.cpp)
 find_package(Threads REQUIRED)
 target_link_libraries(test_spsc PRIVATE Threads::Threads)
 duet_add_test(test_no_alloc test_no_alloc.cpp)
-if(EXISTS "${DUET_KINOVA_REFERENCE_URDF}")
-  duet_add_test(test_reference_gen3 test_reference_gen3.cpp)
-else()
-  message(WARNING "Kinova's reference URDF not found at ${DUET_KINOVA_REFERENCE_URDF}: "
-                  "the gen3.urdf reference test is not built")
+duet_add_test(test_reference_gen3 test_reference_gen3.cpp)
+
+# duet-inspect's exit codes and JSON, for good and bad input, by running the
+# binary (a CMake script: string(JSON) parses what it prints).
+if(TARGET duet-inspect)
+  add_test(NAME duet_inspect
+           COMMAND ${CMAKE_COMMAND} -DINSPECT=$<TARGET_FILE:duet-inspect> -DROBOTS=${DUET_ROBOTS_DIR}
+                   -DWORK=${CMAKE_CURRENT_BINARY_DIR}/duet_inspect
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/test_duet_inspect.cmake)
+  set_tests_properties(duet_inspect PROPERTIES TIMEOUT 120)
+endif()
+
+# Benchmarks keep stdout for Google Benchmark, so --benchmark_format=json is
+# valid JSON (two binaries share side_by_side.hpp's printing with the rest).
+if(DUET_BUILD_BENCHMARKS)
+  foreach(bench bench_kinematics bench_time)
+    add_test(NAME ${bench}_json
+             COMMAND ${CMAKE_COMMAND} -DBENCHMARK=$<TARGET_FILE:${bench}>
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/test_benchmark_json.cmake)
+    set_tests_properties(${bench}_json PROPERTIES TIMEOUT 300)
+  endforeach()
 endif()
 
 add_subdirectory(packaging)

@@ -2,7 +2,12 @@
 // independent FK (KDL) and against the limits, on the Gen3 and on seeded
 // random chains; near-singular and unreachable targets; bad input.
 
+#include <chrono>
+#include <functional>
+#include <limits>
 #include <random>
+#include <type_traits>
+#include <vector>
 
 #include <catch2/catch.hpp>
 
@@ -68,7 +73,7 @@ void solve_random_gen3_targets(const char* name) {
   const auto chain = gen3();
   const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-  duet::LevenbergMarquardt<7, Damping> ik(chain, untimed());
+  auto ik = duet::LevenbergMarquardt<7, Damping>::create(chain, untimed()).value();
   duet::Gen3Data data(chain);
   int converged = 0;
   const int targets = 500;
@@ -107,7 +112,7 @@ TEST_CASE("IK converges on seeded random chains with asymmetric limits", "[ik][r
     REQUIRE(chain);
     const KDL::Chain kdl = duet::test::kdl_chain_from_string(random.urdf, random.base, random.tip);
     KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-    duet::LevenbergMarquardt<Eigen::Dynamic> ik(*chain, untimed());
+    auto ik = duet::LevenbergMarquardt<Eigen::Dynamic>::create(*chain, untimed()).value();
     duet::DynamicData data(*chain);
     for (int t = 0; t < 10; ++t) {
       const Eigen::VectorXd q_target = duet::test::random_configuration(*chain, rng);
@@ -130,7 +135,7 @@ TEST_CASE("IK near singularities stays finite and converges", "[ik][singular]") 
   const auto chain = gen3();
   const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-  duet::LevenbergMarquardt<7> ik(chain, untimed());
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();
   duet::Gen3Data data(chain);
   std::uniform_real_distribution<double> small(-0.03, 0.03);
   int converged = 0;
@@ -162,9 +167,9 @@ TEST_CASE("An unreachable target yields the nearest pose and says so", "[ik][unr
   duet::IkConfig config = untimed();
   config.weights << 1, 1, 1, 0, 0, 0;  // position only: the nearest point has a simple oracle
   config.max_attempts = 20;
-  duet::LevenbergMarquardt<7> ik(chain, config);
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, config).value();
   duet::Gen3Data data(chain);
-  for (const Eigen::Vector3d p : {Eigen::Vector3d(1.5, 0.2, 0.4), Eigen::Vector3d(-0.3, 1.2, 1.5)}) {
+  for (const Eigen::Vector3d& p : {Eigen::Vector3d(1.5, 0.2, 0.4), Eigen::Vector3d(-0.3, 1.2, 1.5)}) {
     Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
     target.translation() = p;
     auto result = ik.solve(target, Gen3Vector::Zero());
@@ -214,8 +219,8 @@ TEST_CASE("IK collects several solutions and keeps the closest to the seed", "[i
   const auto chain = gen3();
   duet::IkConfig several = untimed();
   several.solutions_to_compare = 6;
-  duet::LevenbergMarquardt<7> first_found(chain, untimed());
-  duet::LevenbergMarquardt<7> closest(chain, several);
+  auto first_found = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();
+  auto closest = duet::LevenbergMarquardt<7>::create(chain, several).value();
   duet::Gen3Data data(chain);
   double total_first = 0, total_closest = 0;
   for (int t = 0; t < 100; ++t) {
@@ -237,8 +242,8 @@ TEST_CASE("The joint-limit null-space term moves solutions towards mid-range", "
   const auto chain = gen3();
   duet::IkConfig centred = untimed();
   centred.joint_limit_null_space_gain = 2.0;
-  duet::LevenbergMarquardt<7> plain(chain, untimed());
-  duet::LevenbergMarquardt<7> with_term(chain, centred);
+  auto plain = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();
+  auto with_term = duet::LevenbergMarquardt<7>::create(chain, centred).value();
   duet::Gen3Data data(chain);
   auto limit_cost = [&](const Gen3Vector& q) {
     double h = 0;
@@ -266,7 +271,7 @@ TEST_CASE("IK stops at its deadline and says so", "[ik]") {
   const auto chain = gen3();
   duet::IkConfig config;
   config.timeout = std::chrono::nanoseconds(0);
-  duet::LevenbergMarquardt<7> ik(chain, config);
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, config).value();
   Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
   target.translation() << 0.4, 0.1, 0.5;
   auto result = ik.solve(target, Gen3Vector::Constant(0.3));
@@ -322,9 +327,9 @@ TEST_CASE("A kept IK result is refilled from scratch on every solve, and kept as
   const auto chain = gen3();
   auto dynamic = duet::load_chain(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   REQUIRE(dynamic);
-  duet::LevenbergMarquardt<7> fixed_ik(chain, untimed());               // the fixed-size code as the oracle
-  duet::LevenbergMarquardt<Eigen::Dynamic> fresh_ik(*dynamic, untimed());  // the value-returning form
-  duet::LevenbergMarquardt<Eigen::Dynamic> kept_ik(*dynamic, untimed());
+  auto fixed_ik = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();               // the fixed-size code as the oracle
+  auto fresh_ik = duet::LevenbergMarquardt<Eigen::Dynamic>::create(*dynamic, untimed()).value();  // the value-returning form
+  auto kept_ik = duet::LevenbergMarquardt<Eigen::Dynamic>::create(*dynamic, untimed()).value();
   duet::Gen3Data data(chain);
   duet::IkResult<Eigen::Dynamic> kept;
   Eigen::Isometry3d unreachable = Eigen::Isometry3d::Identity();
@@ -358,4 +363,161 @@ TEST_CASE("A kept IK result is refilled from scratch on every solve, and kept as
   CHECK(kept.q == before.q);
   CHECK(kept.status == before.status);
   CHECK(kept.iterations == before.iterations);
+}
+
+// --- issue 9, item 9 and 12: no success on garbage, validated config, no temporaries ---
+
+// The solver keeps a pointer to its chain: a temporary chain is refused at
+// compile time, and a config can only come in through create().
+static_assert(!std::is_constructible_v<duet::LevenbergMarquardt<7>, duet::Chain<7>&&>);
+static_assert(!std::is_constructible_v<duet::LevenbergMarquardt<7>, duet::Chain<7>>);
+static_assert(std::is_constructible_v<duet::LevenbergMarquardt<7>, const duet::Chain<7>&>);
+static_assert(!std::is_constructible_v<duet::LevenbergMarquardt<7>, const duet::Chain<7>&, duet::IkConfig>);
+template <class C>
+concept ik_creatable_from = requires(C&& chain) { duet::LevenbergMarquardt<7>::create(std::forward<C>(chain)); };
+static_assert(!ik_creatable_from<duet::Chain<7>>);
+static_assert(!ik_creatable_from<const duet::Chain<7>>);
+static_assert(ik_creatable_from<const duet::Chain<7>&>);
+
+TEST_CASE("IK never reports success for a seed of many turns: converged means KDL's FK of q meets the target",
+          "[ik][seed]") {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
+  duet::LevenbergMarquardt<7> ik(chain);
+  duet::Gen3Data data(chain);
+  int converged = 0, refused = 0;
+  for (const double turns : {1e3, 1e5 + 0.3, 9.9e5, -9.9e5, 1.5e6, 1e12, 1e15, -1e15, 1e300}) {
+    for (int t = 0; t < 5; ++t) {
+      Problem p = random_problem(chain, data, rng);
+      for (int i : {0, 2, 4, 6}) p.q_seed[i] += turns;  // continuous joints, many turns away
+      CAPTURE(turns, t, p.q_seed.transpose());
+      auto result = ik.solve(p.base_T_target, p.q_seed);
+      if (std::abs(p.q_seed[0]) > duet::max_joint_magnitude) {
+        // Beyond 1e6 rad a double cannot hold a micro-radian: refused, typed.
+        REQUIRE_FALSE(result);
+        CHECK(result.error().code == duet::InputErrorCode::out_of_range);
+        CHECK(result.error().what() == "q_seed[0]: out of range");
+        ++refused;
+        continue;
+      }
+      REQUIRE(result);
+      CHECK(result->converged());
+      if (!result->converged()) continue;
+      ++converged;
+      check_solution(chain, kdl_fk, p.base_T_target, *result);  // the independent FK, at the returned q
+      for (int i : {0, 2, 4, 6}) CHECK(std::abs(result->q[i] - p.q_seed[i]) <= M_PI + 1e-6);
+    }
+  }
+  CHECK(converged == 20);
+  CHECK(refused == 25);
+}
+
+TEST_CASE("An IK timeout of nanoseconds::max() is no deadline, and a deadline never overflows", "[ik][deadline]") {
+  const auto chain = gen3();
+  duet::Gen3Data data(chain);
+  Gen3Vector q_target;
+  q_target << 0.3, 0.5, -0.2, 1.2, 0.4, -0.7, 0.9;
+  duet::forward_kinematics(chain, data, q_target);
+  duet::IkConfig forever;
+  forever.timeout = std::chrono::nanoseconds::max();
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, forever).value();
+  auto result = ik.solve(data.base_T_tool, Gen3Vector::Zero());
+  REQUIRE(result);
+  CHECK(result->status == duet::IkStatus::converged);
+  CHECK(result->iterations > 0);
+
+  // A clock near the end of its range: now + 5 ms overflows unless it saturates.
+  using Clock = duet::TestClock;
+  Clock::set(Clock::time_point::max() - std::chrono::milliseconds(1));
+  auto late = duet::LevenbergMarquardt<7, duet::damping::Sugihara, Clock>::create(chain).value();
+  auto late_result = late.solve(data.base_T_tool, Gen3Vector::Zero());
+  Clock::set(Clock::time_point{});
+  REQUIRE(late_result);
+  CHECK(late_result->status == duet::IkStatus::converged);
+
+  using duet::detail::saturating_deadline;
+  const auto max = Clock::time_point::max(), min = Clock::time_point::min();
+  CHECK(saturating_deadline<Clock>(max - std::chrono::milliseconds(1), std::chrono::milliseconds(5)) == max);
+  CHECK(saturating_deadline<Clock>(max, std::chrono::nanoseconds(1)) == max);
+  CHECK(saturating_deadline<Clock>(min, std::chrono::nanoseconds::max()) == min + std::chrono::nanoseconds::max());
+  CHECK(saturating_deadline<Clock>(Clock::time_point{}, std::chrono::hours::max()) == max);  // coarser unit
+  CHECK(saturating_deadline<Clock>(Clock::time_point{}, std::chrono::milliseconds(-3)) == Clock::time_point{});
+  CHECK(saturating_deadline<Clock>(Clock::time_point{}, std::chrono::milliseconds(3)) ==
+        Clock::time_point{} + std::chrono::milliseconds(3));
+}
+
+TEST_CASE("IK targets beyond 1e6 m are refused, not solved", "[ik][errors]") {
+  const auto chain = gen3();
+  duet::LevenbergMarquardt<7> ik(chain);
+  for (const double x : {9e307, 1.0000001e6, -1e12}) {
+    Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+    target.translation() << 0.1, x, 0.2;
+    auto result = ik.solve(target, Gen3Vector::Zero());
+    REQUIRE_FALSE(result);
+    CHECK(result.error().what() == "base_T_target: out of range");
+  }
+  Eigen::Isometry3d far = Eigen::Isometry3d::Identity();
+  far.translation() << 1e6, 0.0, 0.0;  // far, but a number: the nearest pose, and "unreachable"
+  auto result = ik.solve(far, Gen3Vector::Zero());
+  REQUIRE(result);
+  CHECK(result->status == duet::IkStatus::unreachable);
+  CHECK(result->q.allFinite());
+}
+
+TEST_CASE("LevenbergMarquardt::create refuses a bad config or damping, naming the field", "[ik][config]") {
+  const auto chain = gen3();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  struct Case {
+    std::function<void(duet::IkConfig&)> change;
+    const char* what;
+  };
+  const std::vector<Case> cases = {
+      {[&](duet::IkConfig& c) { c.position_tolerance = nan; }, "position_tolerance: not finite"},
+      {[](duet::IkConfig& c) { c.position_tolerance = 0.0; }, "position_tolerance: out of range"},
+      {[](duet::IkConfig& c) { c.rotation_tolerance = -1e-6; }, "rotation_tolerance: out of range"},
+      {[](duet::IkConfig& c) { c.rotation_tolerance = std::numeric_limits<double>::infinity(); },
+       "rotation_tolerance: not finite"},
+      {[&](duet::IkConfig& c) { c.weights[3] = nan; }, "weights[3]: not finite"},
+      {[](duet::IkConfig& c) { c.weights[1] = -1.0; }, "weights[1]: out of range"},
+      {[](duet::IkConfig& c) { c.weights.setZero(); }, "weights: out of range"},
+      {[](duet::IkConfig& c) { c.max_iterations_per_attempt = 0; }, "max_iterations_per_attempt: out of range"},
+      {[](duet::IkConfig& c) { c.max_attempts = -3; }, "max_attempts: out of range"},
+      {[](duet::IkConfig& c) { c.max_attempts = 1'000'000; c.max_iterations_per_attempt = 1000; },
+       "max_attempts: out of range"},  // 1e9 iterations: the counters would overflow
+      {[](duet::IkConfig& c) { c.attempts_when_out_of_reach = 0; }, "attempts_when_out_of_reach: out of range"},
+      {[](duet::IkConfig& c) { c.timeout = std::chrono::milliseconds(-1); }, "timeout: out of range"},
+      {[](duet::IkConfig& c) { c.solutions_to_compare = 0; }, "solutions_to_compare: out of range"},
+      {[](duet::IkConfig& c) { c.solutions_to_compare = c.max_attempts + 1; }, "solutions_to_compare: out of range"},
+      {[&](duet::IkConfig& c) { c.joint_limit_null_space_gain = nan; }, "joint_limit_null_space_gain: not finite"},
+      {[](duet::IkConfig& c) { c.joint_limit_null_space_gain = -0.5; }, "joint_limit_null_space_gain: out of range"},
+  };
+  for (const Case& c : cases) {
+    duet::IkConfig config;
+    c.change(config);
+    auto ik = duet::LevenbergMarquardt<7>::create(chain, config);
+    CAPTURE(c.what);
+    REQUIRE_FALSE(ik);
+    CHECK(ik.error().what() == c.what);
+  }
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Sugihara>::create(chain, {}, {nan}).error().what() ==
+        "damping: not finite");
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Wampler>::create(chain, {}, {-1e-5}).error().what() ==
+        "damping: out of range");
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Chan>::create(chain, {}, {nan}).error().code ==
+        duet::InputErrorCode::not_finite);
+  duet::damping::Adaptive bad_tau;
+  bad_tau.tau = nan;
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Adaptive>::create(chain, {}, bad_tau).error().what() ==
+        "damping: not finite");
+  // The defaults, the edges that are still meaningful, and every built-in policy pass.
+  duet::IkConfig edges;
+  edges.timeout = std::chrono::nanoseconds::zero();
+  edges.weights << 1, 1, 1, 0, 0, 0;
+  edges.solutions_to_compare = edges.max_attempts;
+  CHECK(duet::LevenbergMarquardt<7>::create(chain, edges));
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Wampler>::create(chain));
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Chan>::create(chain));
+  CHECK(duet::LevenbergMarquardt<7, duet::damping::Adaptive>::create(chain));
 }

@@ -1,7 +1,12 @@
 // Forward kinematics, Jacobians and manipulability against independent
 // oracles: KDL on the same URDF, central finite differences, the SVD.
 
+#include <csignal>
 #include <random>
+#include <string>
+
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <catch2/catch.hpp>
 
@@ -190,4 +195,110 @@ TEST_CASE("Manipulability equals the product of the singular values", "[kinemati
     const Eigen::JacobiSVD<Eigen::MatrixXd> svd(small.base_J_tool);
     CHECK(duet::manipulability(small) == Approx(svd.singularValues().prod()).epsilon(1e-9).margin(1e-15));
   }
+}
+
+// --- issue 9, item 12: a Data is checked against the model it is used with ---
+
+namespace {
+
+/// Runs `violation` in a child process and reports whether it stopped there
+/// with SIGABRT after printing a duet precondition message containing
+/// `expected_text`: DUET_EXPECTS's contract, tested as a death test.
+template <class F>
+bool aborts_with(F&& violation, const std::string& expected_text) {
+  int pipe_fds[2];
+  REQUIRE(::pipe(pipe_fds) == 0);
+  const pid_t child = ::fork();
+  REQUIRE(child >= 0);
+  if (child == 0) {
+    ::close(pipe_fds[0]);
+    ::dup2(pipe_fds[1], STDERR_FILENO);
+    std::signal(SIGABRT, SIG_DFL);  // not Catch's handler: the child is to die, silently
+    violation();
+    ::_exit(0);  // it returned: the check is missing
+  }
+  ::close(pipe_fds[1]);
+  std::string message;
+  char buffer[512];
+  for (ssize_t got; (got = ::read(pipe_fds[0], buffer, sizeof buffer)) > 0;)
+    message.append(buffer, static_cast<std::size_t>(got));
+  ::close(pipe_fds[0]);
+  int status = 0;
+  ::waitpid(child, &status, 0);
+  INFO("child said: " << message);
+  return WIFSIGNALED(status) && WTERMSIG(status) == SIGABRT &&
+         message.find("duet: precondition failed") != std::string::npos &&
+         message.find(expected_text) != std::string::npos;
+}
+
+}  // namespace
+
+TEST_CASE("A Data knows the chain it was built for (model.check(data))", "[kinematics][contract]") {
+  const std::string file = duet::test::robot_file("gen3.urdf");
+  auto flange = duet::load_chain<7>(file, "base_link", "end_effector_link");
+  auto tool = duet::load_chain<7>(file, "base_link", "tool_frame");
+  REQUIRE((flange && tool));
+  Eigen::Isometry3d gripper = Eigen::Isometry3d::Identity();
+  gripper.translation() << 0.0, 0.0, 0.12;
+  auto flange_with_tool = flange->with_tool(gripper);
+  REQUIRE(flange_with_tool);
+  auto again = duet::load_chain<7>(file, "base_link", "end_effector_link");  // the same file, another build
+  REQUIRE(again);
+  const duet::Gen3Chain copy = *flange;
+  duet::Gen3Data data(*flange);
+  CHECK(data.built_for(*flange));
+  CHECK(data.built_for(copy));  // a copy of an immutable chain is the same chain
+  CHECK_FALSE(data.built_for(*tool));  // one link more: the case that wrote out of bounds
+  CHECK_FALSE(data.built_for(*flange_with_tool));  // same sizes, another tool frame
+  CHECK_FALSE(data.built_for(*again));
+  duet::Gen3Data resized(*flange);
+  resized.base_T_link.pop_back();  // the public buffers can be resized behind its back
+  CHECK_FALSE(resized.built_for(*flange));
+
+  auto dynamic = duet::load_chain(file, "base_link", "tool_frame");
+  REQUIRE(dynamic);
+  duet::DynamicData dynamic_data(*dynamic);
+  CHECK(dynamic_data.built_for(*dynamic));
+  duet::DynamicData short_data(dynamic_data);
+  short_data.q.resize(6);
+  CHECK_FALSE(short_data.built_for(*dynamic));
+}
+
+TEST_CASE("Kinematics abort on a Data of another chain or a q of the wrong size (death tests)",
+          "[kinematics][contract]") {
+  const std::string file = duet::test::robot_file("gen3.urdf");
+  auto flange = duet::load_chain<7>(file, "base_link", "end_effector_link");
+  auto tool = duet::load_chain<7>(file, "base_link", "tool_frame");
+  auto dynamic = duet::load_chain(file, "base_link", "tool_frame");
+  REQUIRE((flange && tool && dynamic));
+  const duet::Gen3Chain::JointVector q = duet::Gen3Chain::JointVector::Constant(0.2);
+  // The issue's case: a Data for the flange chain used with the tool chain.
+  CHECK(aborts_with([&] {
+    duet::Gen3Data data(*flange);
+    duet::forward_kinematics(*tool, data, q);
+  }, "data was built for this chain"));
+  CHECK(aborts_with([&] {
+    duet::Gen3Data data(*flange);
+    duet::forward_kinematics(*flange, data, q);
+    duet::update_link_frames(*tool, data);
+  }, "data was built for this chain"));
+  CHECK(aborts_with([&] {
+    duet::Gen3Data data(*flange);
+    duet::compute_tool_jacobian(*tool, data, q);
+  }, "data was built for this chain"));
+  CHECK(aborts_with([&] {
+    duet::DynamicData data(*dynamic);
+    duet::forward_kinematics(*dynamic, data, Eigen::VectorXd::Zero(6));
+  }, "q has one entry per joint"));
+  CHECK(aborts_with([&] {
+    Eigen::VectorXd too_short(3);
+    std::mt19937_64 rng(1);
+    duet::detail::random_configuration(*dynamic, rng, too_short);
+  }, "q has one entry per joint"));
+  // Negative control: the right Data runs to the end in the child too.
+  CHECK_FALSE(aborts_with([&] {
+    duet::Gen3Data data(*tool);
+    duet::forward_kinematics(*tool, data, q);
+    duet::update_link_frames(*tool, data);
+  }, "data was built for this chain"));
 }

@@ -25,6 +25,12 @@ namespace {
 std::atomic<long> g_allocations{0};
 }
 
+// The replaced operators pair malloc with free on purpose; g++ 12 cannot see
+// that every new here is one of them.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
+
 void* operator new(std::size_t size) {
   ++g_allocations;
   if (void* p = std::malloc(size ? size : 1)) return p;
@@ -113,7 +119,7 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
   duet::IkConfig config;
   config.timeout = std::chrono::seconds(10);  // behaviour, not speed: a busy machine must not miss a solve
   config.joint_limit_null_space_gain = 0.5;   // the optional path too
-  duet::LevenbergMarquardt<7, duet::damping::Adaptive> ik(*chain, config);
+  auto ik = duet::LevenbergMarquardt<7, duet::damping::Adaptive>::create(*chain, config).value();
   duet::LevenbergMarquardt<7, duet::damping::Sugihara> ik_default(*chain);
   duet::ResolvedRate<7> rrmc(*chain);
   duet::Gen3Data data(*chain);
@@ -144,7 +150,7 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
   // The dynamic-size versions, after their constructors.
   auto dynamic = duet::load_chain(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   REQUIRE(dynamic);
-  duet::LevenbergMarquardt<Eigen::Dynamic> dynamic_ik(*dynamic, config);
+  auto dynamic_ik = duet::LevenbergMarquardt<Eigen::Dynamic>::create(*dynamic, config).value();
   duet::ResolvedRate<Eigen::Dynamic> dynamic_rrmc(*dynamic);
   std::vector<Eigen::VectorXd> dynamic_seeds(seeds.begin(), seeds.end());
   // Their results own a VectorXd, so they are solved into results that
@@ -170,7 +176,7 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
     CAPTURE(c, random.urdf);
     auto chain_c = duet::UrdfDescription::from_string(random.urdf)->chain(random.base, random.tip);
     REQUIRE(chain_c);
-    duet::LevenbergMarquardt<Eigen::Dynamic, duet::damping::Adaptive> ik_c(*chain_c, config);
+    auto ik_c = duet::LevenbergMarquardt<Eigen::Dynamic, duet::damping::Adaptive>::create(*chain_c, config).value();
     duet::ResolvedRate<Eigen::Dynamic> rrmc_c(*chain_c);
     duet::DynamicData data_c(*chain_c);
     const Eigen::VectorXd q_target = duet::test::random_configuration(*chain_c, rng);
@@ -195,36 +201,50 @@ TEST_CASE("Safety and time parts allocate nothing per tick", "[no-alloc][safety]
   duet::DeadManFsm<Clock> fsm;
   duet::PoseCommandValidator<Clock> validator;
   duet::EnablingDevice grip;
-  duet::StopProfile<14> stop(14);
+  duet::RateLimits<14> stop_limits;  // both arms' joints, Gen3-like
+  stop_limits.position_min.setConstant(-10.0);
+  stop_limits.position_max.setConstant(10.0);
+  stop_limits.velocity_max.setConstant(1.3963);
+  stop_limits.acceleration_max.setConstant(8.6);
+  stop_limits.jerk_max.setConstant(200.0);
+  auto stop_limiter = duet::RateLimiter<14>::create(stop_limits, 1e-3);
+  REQUIRE(stop_limiter);
+  duet::StopProfile<14> stop;
   duet::TimestampBuffer<Eigen::Matrix<double, 7, 1>, 256, Clock> joints;
   duet::SpscQueue<Eigen::Matrix<double, 7, 1>, 16> queue;
   duet::LatestValue<Eigen::Isometry3d> latest;
   using V14 = Eigen::Matrix<double, 14, 1>;
-  const V14 A = V14::Constant(8.6), J = V14::Constant(200.0);
   Eigen::Matrix<double, 7, 1> q = Eigen::Matrix<double, 7, 1>::Zero(), out;
   Eigen::Isometry3d target = Eigen::Isometry3d::Identity(), read;
   V14 qd = V14::Constant(0.5);
   int active_ticks = 0;
   CHECK(allocations_during([&] {
-          fsm.robot_state_received();
           for (int k = 0; k < 2000; ++k) {
             Clock::advance(std::chrono::milliseconds(1));
             const auto now = Clock::now();
-            if (k % 11 == 0) fsm.heartbeat(now);
+            fsm.robot_state_received(now);
+            if (k % 11 == 0) (void)fsm.heartbeat({.received_at = now, .stamp = now - std::chrono::milliseconds(2)});
+            if (k == 700) (void)fsm.heartbeat({.received_at = now, .stamp = now + std::chrono::seconds(60)});  // rejected
             fsm.enable_device(grip.update(k < 20 ? 0.0 : k < 1500 ? 0.7 : 0.0));
+            if (k == 1600) fsm.fault();
+            if (k == 1700) fsm.clear_fault();
             target.translation().x() += 1e-4;
-            (void)validator.check(now, target);
+            (void)validator.check(now, target, now);
+            if (k == 900) (void)validator.check(now - std::chrono::seconds(1), target, now);  // stamp_stale
+            (void)duet::ClockOffset<Clock>{std::chrono::nanoseconds(5)}.to_local(now.time_since_epoch());
             q.array() += 1e-3;
-            joints.insert(now, q);
+            joints.insert(now, q, now);
             (void)joints.lookup(now - std::chrono::microseconds(1500));
             queue.try_push(q);
             queue.try_pop(out);
             latest.publish(target);
             latest.read(read);
-            const auto transition = fsm.update(now, stop.finished(0.0));
-            if (transition && transition->from == duet::ArmState::active) stop.start(qd, A, J);
-            stop.velocity(0.01, qd);
+            const auto transition = fsm.update(now, stop.finished());
+            if (fsm.active()) (void)stop_limiter->limit(V14::Constant(0.5), qd);
+            if (transition && transition->from == duet::ArmState::active) stop.start(*stop_limiter);
+            if (!fsm.active()) (void)stop.tick(qd);
             active_ticks += fsm.active();
+            (void)fsm.why_not_enabled();
           }
         }) == 0);
   CHECK(active_ticks > 1000);
@@ -244,7 +264,7 @@ TEST_CASE("The rate limiter and the tool speed cap allocate nothing per tick", "
   REQUIRE(dynamic_limiter);
   Eigen::VectorXd dynamic_out(7), dynamic_command(7);
   duet::Gen3Data data(*chain);
-  duet::ToolSpeedCap cap{0.25, 1.0};
+  const duet::ToolSpeedCap cap = *duet::ToolSpeedCap::create(0.25, 1.0);
   using Vector7 = Eigen::Matrix<double, 7, 1>;
   Vector7 command, out;
   int limited = 0;
@@ -275,9 +295,9 @@ TEST_CASE("A self-collision pass and the damper allocate nothing", "[no-alloc][c
   REQUIRE(allowed);
   const auto model = duet::CollisionModel::build(*description, *robot, *allowed);
   REQUIRE(model);
-  duet::CollisionData data(*model);
   duet::KinematicsData<7> left(robot->left), right(robot->right);
-  duet::SelfCollisionDamper<7> damper(*model, 7);
+  auto damper = *duet::SelfCollisionDamper<7>::create(*model, 7);
+  duet::CollisionData data = damper.make_data(*model);
   std::mt19937_64 rng(duet::test::seed());
   using Vector7 = Eigen::Matrix<double, 7, 1>;
   std::vector<Vector7> qs_left(200), qs_right(200);
@@ -293,12 +313,14 @@ TEST_CASE("A self-collision pass and the damper allocate nothing", "[no-alloc][c
     duet::forward_kinematics(robot->right, right, qs_right[i]);
     duet::update_link_frames(robot->right, right);
     duet::place_geometries(*model, data, *robot, left, right);
-    colliding += !duet::compute_distances(*model, data, 0.12);
+    colliding += !duet::compute_distances(*model, data);
     near += data.near_pairs;
     qd.setConstant(0.3);
     rows += damper.apply(*model, data, *robot, left, right, qd, 1e-3).rows;
+    qd.setConstant(0.3);
+    rows += damper.apply(*model, data, *robot, left, right, qd, 1e-3, duet::DampedArms::left).rows;
   };
-  pass(0);  // FCL builds its dispatch table on the first query
+  pass(0);
   CHECK(allocations_during([&] {
           for (std::size_t i = 0; i < qs_left.size(); ++i) pass(i);
         }) == 0);

@@ -1,7 +1,8 @@
-// duet's own Gen3 description against Kinova's reference URDF (BSD-3, in
-// ../shared/reference): same kinematics to 1e-9 at any joint vector, same
-// limits. Both through duet, and the reference through KDL as well.
+// duet's own Gen3 description against Kinova's reference URDF (BSD-3, kept
+// with its licence in tests/reference): same kinematics to 1e-9 at any joint
+// vector, same limits. Both through duet, and the reference through KDL as well.
 
+#include <filesystem>
 #include <random>
 
 #include <catch2/catch.hpp>
@@ -16,9 +17,12 @@
 TEST_CASE("gen3.urdf has the kinematics and limits of Kinova's reference", "[gen3][reference]") {
   std::mt19937_64 rng(duet::test::seed());
   auto ours = duet::load_chain<7>(duet::test::robot_file("gen3.urdf"), "base_link", "end_effector_link");
+  // Never skipped: a missing reference fails here, loudly.
+  INFO("Kinova's reference: " << DUET_KINOVA_REFERENCE_URDF);
+  REQUIRE(std::filesystem::exists(DUET_KINOVA_REFERENCE_URDF));
   auto theirs = duet::load_chain<7>(DUET_KINOVA_REFERENCE_URDF, "base_link", "end_effector_link");
-  REQUIRE(ours);
-  REQUIRE(theirs);
+  if (!ours) FAIL(ours.error().what());
+  if (!theirs) FAIL(theirs.error().what());
   const KDL::Chain kdl = duet::test::kdl_chain_from_file(DUET_KINOVA_REFERENCE_URDF, "base_link", "end_effector_link");
   KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
 

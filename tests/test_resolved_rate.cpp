@@ -2,12 +2,22 @@
 // velocity limits on every step, the joint-limit damper, singularities,
 // direction-keeping saturation, feedback on unreachable targets, bad input.
 
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
 #include <random>
+#include <type_traits>
+#include <vector>
 
 #include <catch2/catch.hpp>
 
 #include <duet/duet.hpp>
 
+#include <Eigen/SVD>
+#include <kdl/chainiksolverpos_lma.hpp>
+
+#include "support/kdl_oracle.hpp"
 #include "support/paths.hpp"
 #include "support/random_chain.hpp"
 #include "support/seed.hpp"
@@ -37,13 +47,62 @@ Eigen::Isometry3d nearby_target(const duet::Gen3Chain& chain, const Gen3Vector& 
 
 double weighted_error(const duet::Vector6d& e) { return e.squaredNorm(); }
 
+
+/// Is there a q within the joint limits whose tool pose is `target` (within
+/// 1e-5)? Answered by KDL's own Levenberg–Marquardt IK (no code shared with
+/// duet) from many seeded random starts; a found q is checked by KDL's FK.
+bool kdl_finds_solution(const duet::Gen3Chain& chain, const Eigen::Isometry3d& target, std::mt19937_64& rng) {
+  static const KDL::Chain kdl =
+      duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  KDL::ChainIkSolverPos_LMA solver(kdl, 1e-10, 200);
+  KDL::ChainFkSolverPos_recursive fk(kdl);
+  KDL::Frame goal;
+  for (int r = 0; r < 3; ++r) {
+    goal.p[r] = target.translation()[r];
+    for (int c = 0; c < 3; ++c) goal.M(r, c) = target.linear()(r, c);
+  }
+  for (int start = 0; start < 100; ++start) {
+    Gen3Vector seed;
+    duet::detail::random_configuration(chain, rng, seed);
+    KDL::JntArray q_out(7);
+    if (solver.CartToJnt(duet::test::to_kdl(Eigen::VectorXd(seed)), goal, q_out) < 0) continue;
+    bool inside = true;
+    for (int i = 0; i < 7; ++i) inside &= q_out(i) >= chain.q_min()[i] && q_out(i) <= chain.q_max()[i];
+    KDL::Frame reached;
+    fk.JntToCart(q_out, reached);
+    if (inside && duet::test::pose_distance(duet::test::to_eigen(reached), target) < 1e-5) return true;
+  }
+  return false;
+}
+
+/// |Jᵀ e| / (σ_max(J) |e|) at q, by KDL's FK and Jacobian (e = [Δp; log ΔR]
+/// in the base frame): 0 where the pose error has no first-order descent.
+double kdl_stationarity(const Gen3Vector& q, const Eigen::Isometry3d& target) {
+  static const KDL::Chain kdl =
+      duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
+  KDL::ChainFkSolverPos_recursive fk(kdl);
+  KDL::ChainJntToJacSolver jac(kdl);
+  const KDL::JntArray q_kdl = duet::test::to_kdl(Eigen::VectorXd(q));
+  KDL::Frame reached;
+  fk.JntToCart(q_kdl, reached);
+  KDL::Jacobian J(7);
+  jac.JntToJac(q_kdl, J);
+  const Eigen::Isometry3d base_T_reached = duet::test::to_eigen(reached);
+  const Eigen::AngleAxisd dR(target.linear() * base_T_reached.linear().transpose());
+  duet::Vector6d e;
+  e << target.translation() - base_T_reached.translation(), dR.angle() * dR.axis();
+  const double sigma_max = Eigen::JacobiSVD<Eigen::MatrixXd>(J.data).singularValues()[0];
+  return (J.data.transpose() * e).norm() / (sigma_max * e.norm());
+}
+
 }  // namespace
 
 TEST_CASE("RRMC closes the error monotonically within the velocity limits", "[rrmc]") {
   std::mt19937_64 rng(duet::test::seed());
+  std::mt19937_64 oracle_rng(duet::test::seed() + 11);
   const auto chain = gen3();
   duet::ResolvedRate<7> rrmc(chain);
-  int converged = 0;
+  int converged = 0, infeasible = 0, stationary_reachable = 0;
   for (int t = 0; t < 40; ++t) {
     Gen3Vector q;
     duet::detail::random_configuration(chain, rng, q);
@@ -54,28 +113,50 @@ TEST_CASE("RRMC closes the error monotonically within the velocity limits", "[rr
     CAPTURE(t, q.transpose());
     double previous = std::numeric_limits<double>::infinity();
     duet::StepLimit last = duet::StepLimit::none;
+    double last_ratio = 1.0;
     for (int k = 0; k < 4000; ++k) {
       auto step = rrmc.step(q, target);
       REQUIRE(step);
       last = step->limited_by;
+      last_ratio = step->achieved_ratio;
       const double error = weighted_error(step->pose_error);
       CHECK(error <= previous + 1e-12);
       previous = error;
       for (int i = 0; i < 7; ++i) CHECK(std::abs(step->qd[i]) <= chain.qd_max()[i] * (1 + 1e-12));
       q += step->qd * dt;
     }
-    if (previous < 1e-6) ++converged;
-    else WARN("not converged: t " << t << " error " << previous << " limited by " << int(last) << " q " << q.transpose());
+    if (previous < 1e-6) {
+      ++converged;
+      continue;
+    }
+    // RRMC is a local descent of the pose error, so the requirement for a
+    // case that does not converge is physics, not a count: it may only stop
+    // where no joint velocity reduces the error to first order — a
+    // stationary point, Jᵀe ≈ 0 — and it must say so (the singularity flag
+    // and an achieved ratio that shows the twist is not delivered). The 8 cm
+    // / 0.3 rad nudge puts some targets past the workspace boundary (the
+    // elbow stretched), or behind a singular pose from a start at one; KDL
+    // judges both: its Jacobian for stationarity, its IK for reachability.
+    const double stationarity = kdl_stationarity(q, target);
+    const bool reachable = kdl_finds_solution(chain, target, oracle_rng);
+    INFO("not converged: error " << previous << " limited by " << int(last) << " ratio " << last_ratio
+                                 << " |J^T e| / (|J| |e|) " << stationarity << " reachable " << reachable
+                                 << " q " << q.transpose());
+    CHECK(stationarity < 2e-2);
+    CHECK(duet::has(last, duet::StepLimit::singularity));
+    CHECK(last_ratio < 0.2);
+    ++(reachable ? stationary_reachable : infeasible);
   }
-  // Paths that run into a singularity slow down there (the damping trades
-  // tracking for bounded speed), so not every one closes within 4 s.
-  CHECK(converged >= 32);
+  INFO(converged << " converged, " << infeasible << " beyond the workspace, " << stationary_reachable
+                 << " stopped at a stationary point of a reachable target");
+  CHECK(converged + infeasible + stationary_reachable == 40);
+  CHECK(converged >= 24);  // the generator is not mostly producing infeasible cases
 }
 
 TEST_CASE("RRMC stops a joint before its limit", "[rrmc][limits]") {
   const auto chain = gen3();
   duet::ResolvedRateConfig config;
-  duet::ResolvedRate<7> rrmc(chain, config);
+  auto rrmc = duet::ResolvedRate<7>::create(chain, config).value();
   duet::Gen3Data data(chain);
   // Ask for a pose whose solution lies beyond joint 4's upper limit: the
   // target of joint 4 = 2.8 rad (limit 2.57), the rest unchanged.
@@ -133,8 +214,8 @@ TEST_CASE("Saturation scales all joints alike, keeping the direction", "[rrmc]")
   fast.limit_stop_distance = 0.0;
   duet::ResolvedRateConfig slow = fast;
   slow.velocity_scale = 0.05;
-  duet::ResolvedRate<7> unlimited(chain, fast);
-  duet::ResolvedRate<7> limited(chain, slow);
+  auto unlimited = duet::ResolvedRate<7>::create(chain, fast).value();
+  auto limited = duet::ResolvedRate<7>::create(chain, slow).value();
   int saturated = 0;
   for (int t = 0; t < 100; ++t) {
     Gen3Vector q;
@@ -150,8 +231,14 @@ TEST_CASE("Saturation scales all joints alike, keeping the direction", "[rrmc]")
     CHECK(factor < 1.0);
     REQUIRE(b->limiting_joint >= 0);
     CHECK(std::abs(b->qd[b->limiting_joint]) == Approx(0.05 * chain.qd_max()[b->limiting_joint]));
-    // The ratio is clamped at 1, which the unlimited step may just exceed.
-    CHECK(b->achieved_ratio == Approx(factor * a->achieved_ratio).epsilon(1e-3));
+    // The ratio (its documented definition, unclamped) scales with q̇; the
+    // step reports it clamped to [0, 1], which the unlimited one may exceed.
+    const double L2 = fast.characteristic_length * fast.characteristic_length;
+    auto dot = [L2](const duet::Vector6d& x, const duet::Vector6d& y) {
+      return x.head<3>().dot(y.head<3>()) + L2 * x.tail<3>().dot(y.tail<3>());
+    };
+    const double unclamped = dot(a->twist_commanded, a->twist_achieved) / dot(a->twist_commanded, a->twist_commanded);
+    CHECK(b->achieved_ratio == Approx(std::clamp(factor * unclamped, 0.0, 1.0)).epsilon(1e-6));
   }
   CHECK(saturated > 50);
 }
@@ -233,4 +320,103 @@ TEST_CASE("A kept RRMC result is refilled on every step, and kept as it was on e
   CHECK(kept.qd == before.qd);
   CHECK(kept.limited_by == before.limited_by);
   CHECK(kept.pose_error == before.pose_error);
+}
+
+// --- issue 9, items 9 and 12: no NaN reported as success, validated config, no temporaries ---
+
+static_assert(!std::is_constructible_v<duet::ResolvedRate<7>, duet::Chain<7>&&>);
+static_assert(!std::is_constructible_v<duet::ResolvedRate<7>, duet::Chain<7>>);
+static_assert(std::is_constructible_v<duet::ResolvedRate<7>, const duet::Chain<7>&>);
+static_assert(!std::is_constructible_v<duet::ResolvedRate<7>, const duet::Chain<7>&, duet::ResolvedRateConfig>);
+template <class C>
+concept rrmc_creatable_from =
+    requires(C&& chain) { duet::ResolvedRate<7>::create(std::forward<C>(chain), duet::ResolvedRateConfig{}); };
+static_assert(!rrmc_creatable_from<duet::Chain<7>>);
+static_assert(!rrmc_creatable_from<const duet::Chain<7>>);
+static_assert(rrmc_creatable_from<const duet::Chain<7>&>);
+
+TEST_CASE("ResolvedRate::create refuses a bad config, naming the field", "[rrmc][config]") {
+  const auto chain = gen3();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  struct Case {
+    std::function<void(duet::ResolvedRateConfig&)> change;
+    const char* what;
+  };
+  const std::vector<Case> cases = {
+      {[&](auto& c) { c.linear_gain = nan; }, "linear_gain: not finite"},
+      {[&](auto& c) { c.angular_gain = nan; }, "angular_gain: not finite"},
+      {[](auto& c) { c.linear_gain = -1.0; }, "linear_gain: out of range"},
+      {[](auto& c) { c.angular_gain = 1e300; }, "angular_gain: out of range"},
+      {[](auto& c) { c.max_linear_speed = 0.0; }, "max_linear_speed: out of range"},
+      {[&](auto& c) { c.max_angular_speed = inf; }, "max_angular_speed: not finite"},
+      {[](auto& c) { c.damping = 0.0; }, "damping: out of range"},
+      {[&](auto& c) { c.damping = nan; }, "damping: not finite"},
+      {[](auto& c) { c.manipulability_threshold = -1e-3; }, "manipulability_threshold: out of range"},
+      {[&](auto& c) { c.max_singularity_damping = nan; }, "max_singularity_damping: not finite"},
+      // pi = ps: the damper's (d − ps) / (pi − ps) divides by zero.
+      {[](auto& c) { c.limit_stop_distance = c.limit_influence_distance; }, "limit_influence_distance: out of range"},
+      {[](auto& c) { c.limit_influence_distance = 0.01; }, "limit_influence_distance: out of range"},  // below ps
+      {[](auto& c) { c.limit_stop_distance = -0.01; }, "limit_stop_distance: out of range"},
+      {[&](auto& c) { c.limit_influence_distance = nan; }, "limit_influence_distance: not finite"},
+      {[&](auto& c) { c.limit_damper_gain = nan; }, "limit_damper_gain: not finite"},
+      {[](auto& c) { c.limit_damper_gain = -1.0; }, "limit_damper_gain: out of range"},
+      {[](auto& c) { c.velocity_scale = 0.0; }, "velocity_scale: out of range"},
+      {[&](auto& c) { c.velocity_scale = nan; }, "velocity_scale: not finite"},
+      {[](auto& c) { c.characteristic_length = 0.0; }, "characteristic_length: out of range"},
+  };
+  for (const Case& c : cases) {
+    duet::ResolvedRateConfig config;
+    c.change(config);
+    CAPTURE(c.what);
+    auto rrmc = duet::ResolvedRate<7>::create(chain, config);
+    REQUIRE_FALSE(rrmc);
+    CHECK(rrmc.error().what() == c.what);
+  }
+  CHECK(duet::ResolvedRate<7>::create(chain, duet::ResolvedRateConfig{}));
+  duet::ResolvedRateConfig edges;  // meaningful edges: no gain, no damper zone to speak of
+  edges.linear_gain = edges.angular_gain = 0.0;
+  edges.limit_stop_distance = 0.0;
+  edges.limit_influence_distance = 1e-9;
+  edges.manipulability_threshold = 0.0;
+  CHECK(duet::ResolvedRate<7>::create(chain, edges));
+}
+
+TEST_CASE("RRMC never returns a non-finite velocity as a success, for any target size", "[rrmc][errors]") {
+  std::mt19937_64 rng(duet::test::seed());
+  const auto chain = gen3();
+  duet::ResolvedRate<7> rrmc(chain);
+  std::uniform_real_distribution<double> exponent(-3.0, 308.0), unit(-1.0, 1.0);
+  int stepped = 0, refused = 0;
+  for (int t = 0; t < 4000; ++t) {
+    Gen3Vector q;
+    duet::detail::random_configuration(chain, rng, q);
+    Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+    target.linear() = Eigen::AngleAxisd(M_PI * unit(rng), Eigen::Vector3d(unit(rng), unit(rng), unit(rng)).normalized())
+                          .toRotationMatrix();
+    target.translation() = Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) * std::pow(10.0, exponent(rng));
+    if (t == 0) target.translation() << 9e307, 0.0, 0.0;  // the issue's case
+    CAPTURE(t, target.translation().transpose());
+    auto step = rrmc.step(q, target);
+    if (!step) {
+      // Beyond 1e6 m is garbage, not a goal: a typed refusal.
+      CHECK(step.error().what() == "base_T_target: out of range");
+      CHECK(target.translation().cwiseAbs().maxCoeff() > duet::max_position_magnitude);
+      ++refused;
+      continue;
+    }
+    ++stepped;
+    REQUIRE(step->qd.allFinite());
+    for (int i = 0; i < 7; ++i) CHECK(std::abs(step->qd[i]) <= chain.qd_max()[i] * (1 + 1e-12));
+    CHECK(step->twist_commanded.head<3>().norm() <= rrmc.config().max_linear_speed * (1 + 1e-12));
+    CHECK(std::isfinite(step->achieved_ratio));
+  }
+  CHECK(stepped > 50);
+  CHECK(refused > 3000);
+  // Joint positions beyond 1e6 rad (many turns of a continuous joint) likewise.
+  Gen3Vector q = Gen3Vector::Zero();
+  q[2] = 3e6;
+  auto step = rrmc.step(q, Eigen::Isometry3d::Identity());
+  REQUIRE_FALSE(step);
+  CHECK(step.error().what() == "q[2]: out of range");
 }

@@ -1,6 +1,11 @@
 // Bad robot descriptions, one test each: a typed error that names the file,
 // the element and what is wrong, and nothing built.
 
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <random>
 #include <string>
 
 #include <catch2/catch.hpp>
@@ -8,6 +13,7 @@
 #include <duet/duet.hpp>
 
 #include "support/paths.hpp"
+#include "support/seed.hpp"
 
 namespace {
 
@@ -249,4 +255,221 @@ TEST_CASE("The dual-arm robot loads as two chains that share the torso", "[urdf]
                                         "right_base_link", "right_tool_frame");
   REQUIRE_FALSE(swapped);
   CHECK(swapped.error().code == duet::ModelErrorCode::not_a_chain);
+}
+
+// ---------------------------------------------------------------------------
+// Hostile files (issue 9, item 10): the loader bounds what it hands to
+// TinyXML and urdfdom, and every check it runs itself is linear.
+
+namespace {
+
+std::string nested(const std::string& tag, int depth) {
+  std::string text;
+  for (int i = 0; i < depth; ++i) text += "<" + tag + ">";
+  for (int i = 0; i < depth; ++i) text += "</" + tag + ">";
+  return text;
+}
+
+/// kValid with `inside` placed in the <robot> element, after the links.
+std::string with_inside(const std::string& inside) {
+  return replace(kValid, R"(<link name="lower"/>)", R"(<link name="lower"/>)" + inside);
+}
+
+/// A robot of `joints` revolute joints in one serial chain l0 → l1 → …;
+/// with `close_cycle` the last joint leads back to l0.
+std::string long_chain(int joints, bool close_cycle) {
+  std::string text = "<robot name=\"long\">\n";
+  for (int i = 0; i <= joints; ++i) text += "<link name=\"l" + std::to_string(i) + "\"/>\n";
+  for (int i = 0; i < joints; ++i) {
+    const int child = close_cycle && i == joints - 1 ? 0 : i + 1;
+    text += "<joint name=\"j" + std::to_string(i) + "\" type=\"revolute\"><parent link=\"l" + std::to_string(i) +
+            "\"/><child link=\"l" + std::to_string(child) +
+            "\"/><origin xyz=\"0 0 0.01\"/><axis xyz=\"0 0 1\"/>"
+            "<limit lower=\"-1\" upper=\"1\" velocity=\"1\" effort=\"1\"/></joint>\n";
+  }
+  return text + "</robot>\n";
+}
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+}  // namespace
+
+TEST_CASE("Deeply nested elements are refused before TinyXML parses them", "[urdf][errors][hostile]") {
+  // 100 000 nested elements (700 KB) overflowed TinyXML's recursive parser.
+  const auto deep = duet::UrdfDescription::from_string(with_inside(nested("a", 100000)), "deep.urdf");
+  REQUIRE_FALSE(deep);
+  CHECK(deep.error().code == duet::ModelErrorCode::too_deep);
+  CHECK(deep.error().file == "deep.urdf");
+  CHECK_THAT(deep.error().what(), Catch::Contains("deep.urdf") && Catch::Contains("nest"));
+  // The element that goes too deep is named by its line.
+  CHECK_THAT(deep.error().element, Catch::Contains("line 4"));
+
+  // Tricks that must not hide the nesting: markup inside comments, CDATA,
+  // processing instructions and attribute values; closing tags inside a
+  // comment or a declaration's value (which close nothing); an instruction
+  // that TinyXML ends at its first '>' (so what follows is parsed as elements).
+  for (const std::string& before :
+       {std::string("<!-- <a> --><![CDATA[ <a> ]]><?pi <a> ?>"), std::string(R"(<b c="x>y" d='/>'>)"),
+        std::string("<!-- ") + std::string(2000, '-') + " -->", std::string("<x><x><!-- </x></x></x> -->"),
+        std::string(R"(<x><x><?xml version="</x></x>" encoding='</x>'?>)"), std::string("<?pi >")}) {
+    CAPTURE(before);
+    const auto hidden = duet::UrdfDescription::from_string(with_inside(before + nested("a", 2000)), "deep.urdf");
+    REQUIRE_FALSE(hidden);
+    CHECK(hidden.error().code == duet::ModelErrorCode::too_deep);
+  }
+
+  // Nesting that TinyXML never sees as elements is not counted: a valid
+  // robot with 100 000 "<a>" in a comment or CDATA, or "<a" in an
+  // instruction or a quoted attribute value, loads.
+  std::string opens;
+  for (int i = 0; i < 100000; ++i) opens += "<a>";
+  std::string starts;
+  for (int i = 0; i < 100000; ++i) starts += "<a ";
+  CHECK(duet::UrdfDescription::from_string(with_inside("<!-- " + opens + " -->")).has_value());
+  CHECK(duet::UrdfDescription::from_string(with_inside("<x><![CDATA[" + opens + "]]></x>")).has_value());
+  CHECK(duet::UrdfDescription::from_string(with_inside("<?duet " + starts + "?>")).has_value());
+  CHECK(duet::UrdfDescription::from_string(with_inside("<x note=\"" + starts + "\"/>")).has_value());
+  // Moderate nesting, as in <gazebo> extension blocks, is fine.
+  CHECK(duet::UrdfDescription::from_string(with_inside(nested("gazebo", 20))).has_value());
+
+  // Exactly at the bound (<robot> is level 1), and one past it.
+  const int inner = duet::max_urdf_element_depth - 1;
+  CHECK(duet::UrdfDescription::from_string(with_inside(nested("g", inner))).has_value());
+  const auto one_past = duet::UrdfDescription::from_string(with_inside(nested("g", inner + 1)));
+  REQUIRE_FALSE(one_past);
+  CHECK(one_past.error().code == duet::ModelErrorCode::too_deep);
+  // Counted as TinyXML counts: "</x>" in a declaration's quoted value or in a
+  // comment closes nothing, so <x> keeps its level…
+  const auto fake_close = duet::UrdfDescription::from_string(
+      with_inside(R"(<x><?xml version="</x>" encoding='</x>'?><!-- </x> -->)" + nested("g", inner) + "</x>"));
+  REQUIRE_FALSE(fake_close);
+  CHECK(fake_close.error().code == duet::ModelErrorCode::too_deep);
+  // TinyXML reads "&#x</x>x1;" as one character (its entity parser jumps to
+  // the ';'), so those "</x>" close nothing either: 70 levels of <x>.
+  std::string entities;
+  for (int k = 0; k < 70; ++k) entities += "<x>&#x</x>x1;";
+  const auto entity_close = duet::UrdfDescription::from_string(with_inside(entities));
+  REQUIRE_FALSE(entity_close);
+  CHECK(entity_close.error().code == duet::ModelErrorCode::too_deep);
+  // …and a "<g" inside an instruction opens nothing.
+  CHECK(duet::UrdfDescription::from_string(with_inside("<?pi <g <g <g ?>" + nested("g", inner))).has_value());
+}
+
+namespace {
+
+/// The deepest element TinyXML built (its tree is kept up to an error).
+int tinyxml_depth(const TiXmlNode* node) {
+  int deepest = 0;
+  for (const TiXmlNode* child = node->FirstChild(); child != nullptr; child = child->NextSibling())
+    if (child->ToElement() != nullptr) deepest = std::max(deepest, 1 + tinyxml_depth(child));
+  return deepest;
+}
+
+}  // namespace
+
+TEST_CASE("The nesting pre-scan never counts less than TinyXML parses", "[urdf][errors][hostile]") {
+  // Differential, against TinyXML itself: random texts made of the pieces
+  // that change how TinyXML reads what follows (comments, CDATA,
+  // instructions, declarations, quotes, entities, empty and closing tags).
+  // Where TinyXML builds elements d deep, the scan bounded at d - 1 refuses.
+  // Where TinyXML parses without error, the scan bounded at d accepts
+  // (nothing valid is refused for depth it does not have).
+  std::mt19937_64 rng(duet::test::seed());
+  const std::vector<std::string> pieces = {
+      "<a>", "<a>", "<a>", "</a>", "<b c=\"", "<b c='", "\"", "'", ">", "/>", "<e/>", "<!--", "-->",
+      "<![CDATA[", "]]>", "<?pi ", "?>", "<?xml version=\"", "<?xml encoding='", " ", "&#x", "x1;", "&#",
+      "#9;", "&amp;", "=", "<!DOCTYPE ", "text", "</", "\n"};
+  std::uniform_int_distribution<std::size_t> pick(0, pieces.size() - 1);
+  std::uniform_int_distribution<int> length(1, 60);
+  int deep_enough = 0;
+  for (int sample = 0; sample < 20000; ++sample) {
+    std::string text = "<r>";
+    for (int k = length(rng); k > 0; --k) text += pieces[pick(rng)];
+    TiXmlDocument document;
+    document.Parse(text.c_str(), nullptr, TIXML_ENCODING_UTF8);
+    const int depth = tinyxml_depth(&document);
+    CAPTURE(text, depth, document.Error());
+    if (depth >= 2) {
+      ++deep_enough;
+      const auto refused = duet::detail::check_xml_shape(text, "r", depth - 1);
+      REQUIRE_FALSE(refused);
+      REQUIRE(refused.error().code == duet::ModelErrorCode::too_deep);
+    }
+    if (!document.Error()) REQUIRE(duet::detail::check_xml_shape(text, "r", depth).has_value());
+  }
+  CHECK(deep_enough > 5000);
+}
+
+TEST_CASE("Texts and files larger than the loader's bound are refused without being parsed", "[urdf][errors][hostile]") {
+  // 17 MiB of comment: well-formed, but no robot description is that large.
+  const std::string huge = with_inside("<!--" + std::string(17u << 20, ' ') + "-->");
+  const auto text = duet::UrdfDescription::from_string(huge, "huge.urdf");
+  REQUIRE_FALSE(text);
+  CHECK(text.error().code == duet::ModelErrorCode::too_large);
+  CHECK_THAT(text.error().what(), Catch::Contains("huge.urdf") && Catch::Contains("MiB"));
+
+  const auto path = std::filesystem::temp_directory_path() / "duet_test_huge.urdf";
+  {
+    std::ofstream out(path, std::ios::binary);
+    out << huge;
+  }
+  const auto file = duet::UrdfDescription::from_file(path);
+  std::filesystem::remove(path);
+  REQUIRE_FALSE(file);
+  CHECK(file.error().code == duet::ModelErrorCode::too_large);
+  CHECK(file.error().file == path.string());
+
+  // A "file" that never ends is read only up to the bound.
+  const auto endless = duet::UrdfDescription::from_file("/dev/zero");
+  REQUIRE_FALSE(endless);
+  CHECK(endless.error().code == duet::ModelErrorCode::too_large);
+}
+
+TEST_CASE("Checks scale linearly: huge joint counts are refused at once and large ones load", "[urdf][errors][hostile]") {
+  // Today's cycle check walked up from every link (8 000 joints took 5-7 s,
+  // 32 000 did not finish in 120 s). The CTest timeout catches a relapse;
+  // the times are printed, not asserted.
+  auto start = std::chrono::steady_clock::now();
+  const auto huge = duet::UrdfDescription::from_string(long_chain(32000, false), "huge.urdf");
+  REQUIRE_FALSE(huge);
+  CHECK(huge.error().code == duet::ModelErrorCode::too_large);
+  CHECK_THAT(huge.error().message, Catch::Contains("10000 links"));
+  std::cerr << "32 000-joint chain refused in " << seconds_since(start) << " s\n";
+
+  // 8 000 joints, as in the issue: the chain loads, and the same chain
+  // closed into a cycle is refused.
+  const int joints = 8000;
+  static_assert(joints < duet::max_urdf_joints);
+  start = std::chrono::steady_clock::now();
+  const auto chain_robot = duet::UrdfDescription::from_string(long_chain(joints, false), "long.urdf");
+  REQUIRE(chain_robot);
+  const auto chain = chain_robot->chain("l0", "l" + std::to_string(joints));
+  REQUIRE(chain);
+  CHECK(chain->dofs() == joints);
+  std::cerr << joints << "-joint chain loaded and extracted in " << seconds_since(start) << " s\n";
+
+  start = std::chrono::steady_clock::now();
+  const auto cycle = duet::UrdfDescription::from_string(long_chain(joints, true), "cycle.urdf");
+  REQUIRE_FALSE(cycle);
+  CHECK(cycle.error().code == duet::ModelErrorCode::not_urdf);
+  CHECK_THAT(cycle.error().message, Catch::Contains("cycle"));
+  std::cerr << joints << "-joint cycle refused in " << seconds_since(start) << " s\n";
+}
+
+TEST_CASE("Mimic joints are refused in a chain and not treated as independent", "[urdf][errors]") {
+  const std::string mimic =
+      replace(kValid, R"(<limit velocity="2.0" effort="5"/>)",
+              R"(<limit velocity="2.0" effort="5"/>
+    <mimic joint="shoulder" multiplier="2" offset="0.1"/>)");
+  const auto e = chain_error(mimic);
+  CHECK(e.code == duet::ModelErrorCode::unsupported_mimic);
+  CHECK(e.file == "bad.urdf");
+  CHECK_THAT(e.element, Catch::Contains("joint 'elbow'") && Catch::Contains("line 12"));
+  CHECK_THAT(e.message, Catch::Contains("'shoulder'"));
+  // The rest of the description is still usable: the chain above the mimic joint.
+  auto description = duet::UrdfDescription::from_string(mimic, "bad.urdf");
+  REQUIRE(description);
+  CHECK(description->chain("base", "upper").has_value());
 }

@@ -20,3 +20,21 @@ add_test(NAME packaging_add_subdirectory
                  --build-generator ${CMAKE_GENERATOR}
                  --build-options -DCONSUMER_DUET_SOURCE_DIR=${PROJECT_SOURCE_DIR} -DCMAKE_BUILD_TYPE=Release
                  --test-command consumer)
+
+# The strict consumer: every public template instantiated under
+# -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Werror, with this build's
+# compiler and with clang 19 when it is installed.
+set(strict "${CMAKE_CURRENT_SOURCE_DIR}/strict")
+add_test(NAME packaging_strict_warnings
+         COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${strict} ${CMAKE_CURRENT_BINARY_DIR}/strict
+                 --build-generator ${CMAKE_GENERATOR}
+                 --build-options -DCONSUMER_DUET_SOURCE_DIR=${PROJECT_SOURCE_DIR} -DCMAKE_BUILD_TYPE=Release
+                                 -DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER})
+find_program(DUET_CLANG_FOR_STRICT clang++-19)
+if(DUET_CLANG_FOR_STRICT)
+  add_test(NAME packaging_strict_warnings_clang
+           COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${strict} ${CMAKE_CURRENT_BINARY_DIR}/strict_clang
+                   --build-generator ${CMAKE_GENERATOR}
+                   --build-options -DCONSUMER_DUET_SOURCE_DIR=${PROJECT_SOURCE_DIR} -DCMAKE_BUILD_TYPE=Release
+                                   -DCMAKE_CXX_COMPILER=${DUET_CLANG_FOR_STRICT})
+endif()

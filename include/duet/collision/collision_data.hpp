@@ -1,23 +1,20 @@
 #pragma once
 /// @file
 /// Everything a pass over the collision pairs writes (the data half of the
-/// model/data split): the FCL shapes, where each geometry is now, the FCL
-/// request and result, and one result per pair. Built once from a model,
+/// model/data split): where each geometry is now and one result per pair,
+/// with the influence distance the pass culls at. Built once from a model,
 /// so a pass allocates nothing.
 
+#include <cmath>
 #include <cstdint>
-#include <memory>
+#include <expected>
 #include <string_view>
 #include <vector>
 
 #include <Eigen/Geometry>
-#include <fcl/geometry/shape/box.h>
-#include <fcl/geometry/shape/capsule.h>
-#include <fcl/geometry/shape/sphere.h>
-#include <fcl/narrowphase/distance_request.h>
-#include <fcl/narrowphase/distance_result.h>
 
 #include <duet/collision/collision_model.hpp>
+#include <duet/core/input_error.hpp>
 
 namespace duet {
 
@@ -25,7 +22,7 @@ enum class PairStatus : std::uint8_t {
   far,           ///< beyond the influence distance by a cheap lower bound; no query made
   near,          ///< within the influence distance: distance, points and normal are set
   in_collision,  ///< touching or overlapping (distance ≤ 0)
-  query_failed,  ///< FCL threw or returned nonsense: treated as a collision, never as free
+  query_failed,  ///< a non-finite pose or result: treated as a collision, never as free
 };
 
 constexpr std::string_view to_string(PairStatus status) noexcept {
@@ -40,7 +37,8 @@ constexpr std::string_view to_string(PairStatus status) noexcept {
 
 struct PairDistance {
   PairStatus status = PairStatus::far;
-  /// Surface distance [m]; for `far` pairs a lower bound.
+  /// A lower bound on the surface distance [m]: for `near` pairs exact to
+  /// rounding (see shape_distance.hpp), for `far` pairs a cheap bound.
   double distance = 0.0;
   /// Nearest points on a and on b, root frame [m], and the unit normal from
   /// a to b: the distance grows when b moves along it (set for `near`).
@@ -53,42 +51,43 @@ struct PairDistance {
   }
 };
 
-struct CollisionData {
-  explicit CollisionData(const CollisionModel& model)
-      : root_T_shape(model.geometries().size(), Eigen::Isometry3d::Identity()),
-        pairs(model.pairs().size()) {
-    for (const CollisionGeometry& g : model.geometries()) {
-      const CollisionShape& s = g.shape;
-      switch (s.type) {
-        case ShapeType::sphere: shapes.push_back(std::make_shared<fcl::Sphered>(s.radius)); break;
-        case ShapeType::capsule: shapes.push_back(std::make_shared<fcl::Capsuled>(s.radius, s.length)); break;
-        case ShapeType::box:
-          shapes.push_back(std::make_shared<fcl::Boxd>(s.box_size.x(), s.box_size.y(), s.box_size.z()));
-          break;
-      }
-    }
-    // Chosen, not defaulted: FCL's own GJK (GST_INDEP). With libccd's, the
-    // default, capsule distances were off by up to 0.7 mm against closed
-    // form at this tolerance; FCL's own stays within 1e-6 m (see the tests).
-    // No signed distances: overlaps come back negative anyway, which is all
-    // duet needs (a collision stops), and FCL 0.7's signed path for this
-    // solver reads past its contact list when the contact query finds none.
-    request.enable_nearest_points = true;
-    request.enable_signed_distance = false;
-    request.gjk_solver_type = fcl::GST_INDEP;
-    request.distance_tolerance = 1e-6;
-    request.rel_err = 0.0;
-    request.abs_err = 0.0;
+class CollisionData {
+ public:
+  /// A Data for `model` that culls pairs farther than `influence_distance`
+  /// [m] (finite, ≥ 0; 0 gives distances only for touching pairs). A
+  /// damper makes its own with `SelfCollisionDamper::make_data`, so its
+  /// rows and the culling share one influence distance.
+  static std::expected<CollisionData, InputError> create(const CollisionModel& model, double influence_distance) {
+    if (!std::isfinite(influence_distance))
+      return std::unexpected(InputError{InputErrorCode::not_finite, "influence_distance"});
+    if (influence_distance < 0.0) return std::unexpected(InputError{InputErrorCode::out_of_range, "influence_distance"});
+    return CollisionData(model, influence_distance);
   }
 
-  std::vector<std::shared_ptr<fcl::CollisionGeometryd>> shapes;
+  /// True if this Data was built for `model` (or a copy) and still has its
+  /// sizes: every pass checks it (DUET_EXPECTS) before it writes.
+  [[nodiscard]] bool built_for(const CollisionModel& model) const noexcept {
+    return model_id_ == model.id() && root_T_shape.size() == model.geometries().size() &&
+           pairs.size() == model.pairs().size();
+  }
+  /// Pairs whose lower bound is beyond this [m] are `far` and cost no query.
+  [[nodiscard]] double influence_distance() const noexcept { return influence_distance_; }
+
   std::vector<Eigen::Isometry3d> root_T_shape;  ///< per geometry, after `place_geometries`
-  std::vector<PairDistance> pairs;          ///< per model pair, after `compute_distances`
-  fcl::DistanceRequestd request;
-  fcl::DistanceResultd result;
-  int near_pairs = 0;       ///< pairs queried through FCL in the last pass
+  std::vector<PairDistance> pairs;              ///< per model pair, after `compute_distances`
+  int near_pairs = 0;       ///< pairs whose exact distance was computed in the last pass
   int colliding_pairs = 0;  ///< pairs in collision or failed in the last pass
   int closest_pair = -1;    ///< the pair with the smallest distance in the last pass
+
+ private:
+  CollisionData(const CollisionModel& model, double influence_distance)
+      : root_T_shape(model.geometries().size(), Eigen::Isometry3d::Identity()),
+        pairs(model.pairs().size()),
+        model_id_(model.id()),
+        influence_distance_(influence_distance) {}
+
+  std::uint64_t model_id_;
+  double influence_distance_;
 };
 
 }  // namespace duet

@@ -10,7 +10,9 @@
 /// naming the link, because their distances are neither cheap nor smooth.
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <expected>
 #include <set>
 #include <string>
@@ -24,6 +26,14 @@
 #include <duet/model/urdf.hpp>
 
 namespace duet {
+
+namespace detail {
+/// A fresh identity per built collision model (never 0).
+inline std::uint64_t next_collision_model_id() noexcept {
+  static std::atomic<std::uint64_t> counter{0};
+  return counter.fetch_add(1, std::memory_order_relaxed) + 1;
+}
+}  // namespace detail
 
 enum class ShapeType { sphere, capsule, box };
 
@@ -145,11 +155,16 @@ class CollisionModel {
                                               "cylinders (capsules) or boxes"});
         }
         const CollisionShape& s = g.shape;
-        const bool sizes_ok = s.type == ShapeType::box ? (s.box_size.array() > 0.0).all()
-                                                        : s.radius > 0.0 && s.length >= 0.0;
+        const bool sizes_ok = s.type == ShapeType::box
+                                  ? (s.box_size.array() > 0.0).all() && s.box_size.allFinite()
+                                  : s.radius > 0.0 && std::isfinite(s.radius) && s.length >= 0.0 &&
+                                        std::isfinite(s.length);
         if (!sizes_ok)
           return std::unexpected(ModelError{ModelErrorCode::invalid_geometry, description.source(), where,
-                                            "sizes must be positive"});
+                                            "sizes must be positive and finite"});
+        if (!g.link_T_shape.matrix().allFinite())
+          return std::unexpected(ModelError{ModelErrorCode::invalid_geometry, description.source(), where,
+                                            "the origin must be finite"});
         if (!place(description, robot, g))
           return std::unexpected(ModelError{ModelErrorCode::not_a_chain, description.source(), where,
                                             "the link is on neither arm's chain and not rigidly attached to '" +
@@ -157,14 +172,18 @@ class CollisionModel {
         model.geometries_.push_back(std::move(g));
       }
     }
-    for (int a = 0; a < static_cast<int>(model.geometries_.size()); ++a)
-      for (int b = a + 1; b < static_cast<int>(model.geometries_.size()); ++b)
+    model.id_ = detail::next_collision_model_id();
+    for (std::size_t a = 0; a < model.geometries_.size(); ++a)
+      for (std::size_t b = a + 1; b < model.geometries_.size(); ++b)
         if (model.worth_checking(model.geometries_[a], model.geometries_[b], allowed))
-          model.pairs_.push_back({a, b});
+          model.pairs_.push_back({static_cast<int>(a), static_cast<int>(b)});
     return model;
   }
 
   [[nodiscard]] const std::vector<CollisionGeometry>& geometries() const noexcept { return geometries_; }
+  /// Unique per `build`, shared by copies: a `CollisionData` remembers the
+  /// model it was built for (see `CollisionData::built_for`).
+  [[nodiscard]] std::uint64_t id() const noexcept { return id_; }
   [[nodiscard]] const std::vector<CollisionPair>& pairs() const noexcept { return pairs_; }
   /// "left_forearm_link ↔ right_bracelet_link", for logs.
   [[nodiscard]] std::string describe(const CollisionPair& pair) const {
@@ -217,6 +236,7 @@ class CollisionModel {
 
   std::vector<CollisionGeometry> geometries_;
   std::vector<CollisionPair> pairs_;
+  std::uint64_t id_ = 0;
 };
 
 }  // namespace duet

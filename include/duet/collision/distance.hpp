@@ -2,18 +2,19 @@
 /// @file
 /// One pass over the collision pairs: place every geometry from the arms'
 /// link frames, skip pairs that a cheap separation bound puts beyond the
-/// influence distance, and ask FCL for the distance, nearest points and normal of the
-/// rest. Any failure of a query counts as a collision, never as free space.
+/// influence distance, and compute the exact distance, nearest points and
+/// normal of the rest (shape_distance.hpp). Every distance is a lower bound
+/// on the true one; a non-finite pose or result counts as a collision,
+/// never as free space.
 
 #include <algorithm>
 #include <cmath>
-#include <exception>
 #include <limits>
-
-#include <fcl/narrowphase/distance.h>
 
 #include <duet/collision/collision_data.hpp>
 #include <duet/collision/collision_model.hpp>
+#include <duet/collision/shape_distance.hpp>
+#include <duet/core/contract.hpp>
 #include <duet/kinematics/kinematics_data.hpp>
 #include <duet/model/dual_arm.hpp>
 
@@ -24,6 +25,8 @@ namespace duet {
 template <int N>
 void place_geometries(const CollisionModel& model, CollisionData& data, const DualArmModel<N>& robot,
                       const KinematicsData<N>& left, const KinematicsData<N>& right) noexcept {
+  DUET_EXPECTS(data.built_for(model), "collision data was built for this model");
+  DUET_EXPECTS(left.built_for(robot.left) && right.built_for(robot.right), "kinematics data built for each arm");
   const auto& geometries = model.geometries();
   for (std::size_t g = 0; g < geometries.size(); ++g) {
     const CollisionGeometry& geometry = geometries[g];
@@ -76,20 +79,23 @@ inline double separation_lower_bound(const CollisionShape& a, const Eigen::Isome
 }  // namespace detail
 
 /// Distances of every pair of the model at the placed geometries. Pairs
-/// whose separation lower bound exceeds `influence_distance` [m] are `far`
-/// and cost no query. Returns true when no pair collides.
-inline bool compute_distances(const CollisionModel& model, CollisionData& data,
-                              double influence_distance) noexcept {
+/// whose separation lower bound exceeds `data.influence_distance()` are
+/// `far` and cost no query. Returns true when no pair collides.
+inline bool compute_distances(const CollisionModel& model, CollisionData& data) noexcept {
+  DUET_EXPECTS(data.built_for(model), "collision data was built for this model");
   const auto& pairs = model.pairs();
+  const double influence_distance = data.influence_distance();
   data.near_pairs = 0;
   data.colliding_pairs = 0;
   data.closest_pair = -1;
   double closest = std::numeric_limits<double>::infinity();
   for (std::size_t p = 0; p < pairs.size(); ++p) {
     const auto a = static_cast<std::size_t>(pairs[p].a), b = static_cast<std::size_t>(pairs[p].b);
+    const CollisionShape& shape_a = model.geometries()[a].shape;
+    const CollisionShape& shape_b = model.geometries()[b].shape;
     PairDistance& out = data.pairs[p];
-    const double lower_bound = detail::separation_lower_bound(model.geometries()[a].shape, data.root_T_shape[a],
-                                                              model.geometries()[b].shape, data.root_T_shape[b]);
+    const double lower_bound =
+        detail::separation_lower_bound(shape_a, data.root_T_shape[a], shape_b, data.root_T_shape[b]);
     if (!std::isfinite(lower_bound)) {
       out.status = PairStatus::query_failed;  // a NaN pose: never free
       out.distance = -std::numeric_limits<double>::infinity();
@@ -98,28 +104,15 @@ inline bool compute_distances(const CollisionModel& model, CollisionData& data,
       out.distance = lower_bound;
     } else {
       ++data.near_pairs;
-      double d;
-      try {
-        data.result.clear();
-        d = fcl::distance(data.shapes[a].get(), data.root_T_shape[a], data.shapes[b].get(), data.root_T_shape[b],
-                          data.request, data.result);
-      } catch (...) {
-        d = std::numeric_limits<double>::quiet_NaN();
-      }
-      out.point_a = data.result.nearest_points[0];
-      out.point_b = data.result.nearest_points[1];
-      const Eigen::Vector3d gap = out.point_b - out.point_a;
-      const double gap_norm = gap.norm();
-      // The points must agree with the distance; otherwise the query is not trusted.
-      const bool consistent = std::isfinite(d) && out.point_a.allFinite() && out.point_b.allFinite() &&
-                              (d <= 0.0 || std::abs(gap_norm - d) <= 1e-6 + 1e-6 * d);
-      out.distance = std::isfinite(d) ? d : -std::numeric_limits<double>::infinity();
-      if (!consistent) out.status = PairStatus::query_failed;
-      else if (d <= 0.0) out.status = PairStatus::in_collision;
-      else {
-        out.status = PairStatus::near;
-        out.normal = gap / gap_norm;
-      }
+      const ShapeDistance d = shape_distance(shape_a, data.root_T_shape[a], shape_b, data.root_T_shape[b]);
+      out.point_a = d.point_a;
+      out.point_b = d.point_b;
+      out.normal = d.normal;
+      const bool finite = std::isfinite(d.distance) && d.point_a.allFinite() && d.point_b.allFinite();
+      out.distance = finite ? d.distance : -std::numeric_limits<double>::infinity();
+      out.status = !finite ? PairStatus::query_failed
+                   : d.distance <= 0.0 ? PairStatus::in_collision
+                                       : PairStatus::near;
     }
     if (out.collides()) ++data.colliding_pairs;
     if (out.distance < closest) {

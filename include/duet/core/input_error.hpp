@@ -33,9 +33,17 @@ struct InputError {
 
   /// "q[3]: not finite" (allocates: for logs and tools, not for the tick).
   [[nodiscard]] std::string what() const {
-    std::string out = argument;
-    if (index >= 0) out += "[" + std::to_string(index) + "]";
-    return out + ": " + std::string(to_string(code));
+    // Appends only: g++ 12 warns (-Wrestrict, a false positive) on the
+    // operator+ chain, and consumers build with -Werror.
+    std::string out(argument);
+    if (index >= 0) {
+      out += '[';
+      out += std::to_string(index);
+      out += ']';
+    }
+    out += ": ";
+    out += to_string(code);
+    return out;
   }
 };
 

@@ -16,6 +16,7 @@
 
 #include <duet/core/input_error.hpp>
 #include <duet/ik/damping.hpp>
+#include <duet/ik/detail/deadline.hpp>
 #include <duet/ik/detail/joint_space.hpp>
 #include <duet/ik/ik_concepts.hpp>
 #include <duet/kinematics/jacobian.hpp>
@@ -36,7 +37,8 @@ struct IkConfig {
   int max_iterations_per_attempt = 50;
   /// Attempts in all (the seed, then random restarts).
   int max_attempts = 200;
-  /// Wall-clock budget of one solve.
+  /// Wall-clock budget of one solve (≥ 0). The deadline saturates: a budget
+  /// past the clock's range (nanoseconds::max()) means no deadline.
   std::chrono::nanoseconds timeout = std::chrono::milliseconds(5);
   /// Attempts for a target beyond the chain's reach (`Chain::reach`): enough
   /// to find the nearest pose, which is all there is to find.
@@ -59,6 +61,57 @@ enum class IkStatus {
   unreachable,      ///< beyond the chain's reach, or every attempt stalled above tolerance
 };
 
+/// Checks an `IkConfig`: tolerances finite in (0, 1e6]; weights finite in
+/// [0, 1e6], not all zero; iteration and attempt counts in [1, 1e6], with at
+/// most 1e8 iterations in all (so no counter can overflow); a timeout ≥ 0;
+/// 1 ≤ solutions_to_compare ≤ max_attempts; a null-space gain finite in
+/// [0, 1e6]. The error names the field (and the weight's index).
+[[nodiscard]] inline std::expected<void, InputError> validate(const IkConfig& c) noexcept {
+  auto bad = [](InputErrorCode code, const char* field, int index = -1) {
+    return std::unexpected(InputError{code, field, index});
+  };
+  for (const auto& [value, field] : {std::pair{c.position_tolerance, "position_tolerance"},
+                                     std::pair{c.rotation_tolerance, "rotation_tolerance"}}) {
+    if (!std::isfinite(value)) return bad(InputErrorCode::not_finite, field);
+    if (!(value > 0.0 && value <= 1e6)) return bad(InputErrorCode::out_of_range, field);
+  }
+  bool any_weight = false;
+  for (int i = 0; i < 6; ++i) {
+    if (!std::isfinite(c.weights[i])) return bad(InputErrorCode::not_finite, "weights", i);
+    if (!(c.weights[i] >= 0.0 && c.weights[i] <= 1e6)) return bad(InputErrorCode::out_of_range, "weights", i);
+    any_weight |= c.weights[i] > 0.0;
+  }
+  if (!any_weight) return bad(InputErrorCode::out_of_range, "weights");
+  for (const auto& [value, field] : {std::pair{c.max_iterations_per_attempt, "max_iterations_per_attempt"},
+                                     std::pair{c.max_attempts, "max_attempts"},
+                                     std::pair{c.attempts_when_out_of_reach, "attempts_when_out_of_reach"}})
+    if (value < 1 || value > 1'000'000) return bad(InputErrorCode::out_of_range, field);
+  if (static_cast<long long>(c.max_attempts) * c.max_iterations_per_attempt > 100'000'000LL)
+    return bad(InputErrorCode::out_of_range, "max_attempts");
+  if (c.timeout < std::chrono::nanoseconds::zero()) return bad(InputErrorCode::out_of_range, "timeout");
+  if (c.solutions_to_compare < 1 || c.solutions_to_compare > c.max_attempts)
+    return bad(InputErrorCode::out_of_range, "solutions_to_compare");
+  if (!std::isfinite(c.joint_limit_null_space_gain))
+    return bad(InputErrorCode::not_finite, "joint_limit_null_space_gain");
+  if (!(c.joint_limit_null_space_gain >= 0.0 && c.joint_limit_null_space_gain <= 1e6))
+    return bad(InputErrorCode::out_of_range, "joint_limit_null_space_gain");
+  return {};
+}
+
+/// Checks a damping policy by what it returns: a finite λ ≥ 0 for errors
+/// from 0 to 1e6 (and, for an adaptive one, after its start). Error: "damping".
+template <DampingPolicy Damping>
+[[nodiscard]] std::expected<void, InputError> validate_damping(const Damping& damping) noexcept {
+  Damping probe = damping;
+  if constexpr (AdaptiveDampingPolicy<Damping>) probe.start(1.0, 1.0);
+  for (const double E : {0.0, 1.0, 1e6}) {
+    const double lambda = static_cast<double>(probe.lambda(E));
+    if (!std::isfinite(lambda)) return std::unexpected(InputError{InputErrorCode::not_finite, "damping"});
+    if (!(lambda >= 0.0)) return std::unexpected(InputError{InputErrorCode::out_of_range, "damping"});
+  }
+  return {};
+}
+
 template <int N>
 struct IkResult {
   IkStatus status = IkStatus::iteration_limit;
@@ -76,6 +129,10 @@ struct IkResult {
 /// workspace: after construction, `solve` allocates nothing (at dynamic
 /// size, the form that solves into a kept result).
 ///
+/// Built by `create(chain, config, damping)`, which refuses a bad config or
+/// damping, or with the defaults by the constructor. It keeps a pointer to
+/// the chain, so it refuses a temporary chain (deleted rvalue overloads).
+///
 /// Each step solves (Jᵀ W J + λ I) Δq = Jᵀ W e and keeps it only if the
 /// error falls. Limited joints are projected into their limits, and a joint
 /// that sits on a limit and would be pushed beyond it is frozen for that
@@ -88,34 +145,33 @@ class LevenbergMarquardt {
   using JointVector = typename Chain<N>::JointVector;
   using JointMatrix = Eigen::Matrix<double, N, N>;
 
-  explicit LevenbergMarquardt(const Chain<N>& chain, IkConfig config = {}, Damping damping = {})
-      : chain_(&chain),
-        config_(config),
-        damping_(damping),
-        data_{KinematicsData<N>(chain), KinematicsData<N>(chain)},
-        q_(chain.dofs()),
-        q_trial_(chain.dofs()),
-        q_best_(chain.dofs()),
-        q_attempt_start_(chain.dofs()),
-        gradient_(chain.dofs()),
-        step_(chain.dofs()),
-        null_motion_(chain.dofs()),
-        null_gradient_(chain.dofs()),
-        frozen_(chain.dofs()),
-        weighted_J_(6, chain.dofs()),
-        hessian_(chain.dofs(), chain.dofs()),
-        llt_(chain.dofs()),
-        rng_(config.random_seed) {}
+  /// The default config and damping (always valid).
+  explicit LevenbergMarquardt(const Chain<N>& chain) : LevenbergMarquardt(chain, IkConfig{}, Damping{}) {}
+  explicit LevenbergMarquardt(const Chain<N>&&) = delete;
 
-  // The solver points into its own buffers.
-  LevenbergMarquardt(const LevenbergMarquardt&) = delete;
-  LevenbergMarquardt& operator=(const LevenbergMarquardt&) = delete;
+  /// A solver for `chain` (which must outlive it), or the first bad field
+  /// of `config` (see `validate`) or "damping" (see `validate_damping`).
+  [[nodiscard]] static std::expected<LevenbergMarquardt, InputError> create(const Chain<N>& chain,
+                                                                            const IkConfig& config = {},
+                                                                            const Damping& damping = {}) {
+    if (auto ok = validate(config); !ok) return std::unexpected(ok.error());
+    if (auto ok = validate_damping(damping); !ok) return std::unexpected(ok.error());
+    return LevenbergMarquardt(chain, config, damping);
+  }
+  static std::expected<LevenbergMarquardt, InputError> create(const Chain<N>&&, const IkConfig& = {},
+                                                              const Damping& = {}) = delete;
 
   [[nodiscard]] const IkConfig& config() const noexcept { return config_; }
 
   /// Solves for `base_T_target` (the chain's tool in its base frame) from
   /// `q_seed`. A typed error, and no solve, for a target that is not a
-  /// finite rigid pose or a seed of the wrong size or with NaN.
+  /// finite rigid pose or lies beyond `max_position_magnitude`, or a seed of
+  /// the wrong size, with NaN or beyond `max_joint_magnitude`.
+  ///
+  /// The solve starts from the seed with continuous joints wrapped into
+  /// [−π, π); the answer has them within half a turn of the seed. "converged"
+  /// is decided on the returned q itself: its forward kinematics is within
+  /// tolerance of the target, and the reported errors are those of that q.
   template <class Derived>
   [[nodiscard]] std::expected<IkResult<N>, InputError> solve(const Eigen::Isometry3d& base_T_target,
                                                              const Eigen::MatrixBase<Derived>& q_seed) noexcept {
@@ -130,15 +186,20 @@ class LevenbergMarquardt {
   template <class Derived>
   std::expected<void, InputError> solve(const Eigen::Isometry3d& base_T_target,
                                         const Eigen::MatrixBase<Derived>& q_seed, IkResult<N>& result) noexcept {
-    if (auto ok = validate_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
-    if (auto ok = validate_joint_vector(q_seed, chain_->dofs(), "q_seed"); !ok)
+    if (auto ok = validate_bounded_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
+    if (auto ok = validate_joint_positions(q_seed, chain_->dofs(), "q_seed"); !ok)
       return std::unexpected(ok.error());
 
-    const auto deadline = Clock::now() + config_.timeout;
+    // Saturating: a timeout of nanoseconds::max() means "no deadline", not "already past".
+    const auto deadline = detail::saturating_deadline<Clock>(Clock::now(), config_.timeout);
+    // Work near zero: a seed of many turns would cost the steps their last
+    // digits (doubles near 1e6 are 1e-10 apart) and the sines their fast path.
+    q_seed_wrapped_ = q_seed;
+    detail::wrap_to_pi(*chain_, q_seed_wrapped_);
     rng_.seed(config_.random_seed);  // the same question always gets the same answer
     result.position_error = result.rotation_error = std::numeric_limits<double>::infinity();
     result.iterations = result.restarts = 0;
-    q_best_ = q_seed;
+    q_best_ = q_seed_wrapped_;
     detail::clamp_to_limits(*chain_, q_best_);
     double best_E = std::numeric_limits<double>::infinity();
     double best_distance = std::numeric_limits<double>::infinity();
@@ -155,7 +216,7 @@ class LevenbergMarquardt {
                                       : config_.max_attempts;
     for (int attempt = 0; attempt < attempts; ++attempt) {
       if (attempt == 0) {
-        q_attempt_start_ = q_seed;
+        q_attempt_start_ = q_seed_wrapped_;
         detail::clamp_to_limits(*chain_, q_attempt_start_);
       } else {
         detail::random_configuration(*chain_, rng_, q_attempt_start_);
@@ -168,13 +229,11 @@ class LevenbergMarquardt {
         if (solutions == 0 || distance < best_distance) {
           best_distance = distance;
           q_best_ = q_;
-          record_errors(result, current_->base_T_tool, base_T_target);
         }
         if (++solutions >= config_.solutions_to_compare) break;
       } else if (solutions == 0 && outcome.E < best_E) {
         best_E = outcome.E;
         q_best_ = q_;
-        record_errors(result, current_->base_T_tool, base_T_target);
       }
       every_attempt_stalled &= outcome.stalled;
       if (outcome.out_of_time || Clock::now() >= deadline) {
@@ -184,6 +243,13 @@ class LevenbergMarquardt {
     }
     detail::wrap_near(*chain_, q_best_, q_seed);
     result.q = q_best_;
+    // The verdict and the errors from the forward kinematics of the q that
+    // is returned, not of the solver's internal one: moving continuous
+    // joints near the seed rounds, and nothing else may be trusted blindly.
+    forward_kinematics(*chain_, trial(), q_best_);
+    const Vector6d e_returned = pose_error(trial().base_T_tool, base_T_target);
+    record_errors(result, trial().base_T_tool, base_T_target);
+    if (solutions > 0 && !within_tolerance(e_returned)) solutions = 0;
     if (solutions > 0) result.status = IkStatus::converged;
     else if (out_of_time) result.status = IkStatus::deadline;
     else if (out_of_reach || every_attempt_stalled) result.status = IkStatus::unreachable;
@@ -225,12 +291,12 @@ class LevenbergMarquardt {
   Attempt run_attempt(const Eigen::Isometry3d& base_T_target, typename Clock::time_point deadline,
                       int& iterations) noexcept {
     q_ = q_attempt_start_;
-    compute_tool_jacobian(*chain_, *current_, q_);
-    Vector6d e = pose_error(current_->base_T_tool, base_T_target);
+    compute_tool_jacobian(*chain_, current(), q_);
+    Vector6d e = pose_error(current().base_T_tool, base_T_target);
     double E = weighted_error(e);
     double boost = 1.0;  // for non-adaptive policies: grows after rejected steps
     if constexpr (AdaptiveDampingPolicy<Damping>) {
-      const auto& J = current_->base_J_tool;
+      const auto& J = current().base_J_tool;
       double max_diagonal = 0.0;
       for (int i = 0; i < chain_->dofs(); ++i)
         max_diagonal = std::max(max_diagonal, J.col(i).dot(config_.weights.cwiseProduct(J.col(i))));
@@ -258,8 +324,8 @@ class LevenbergMarquardt {
       compute_step(e, lambda);
       q_trial_ = q_ + step_;
       detail::clamp_to_limits(*chain_, q_trial_);
-      compute_tool_jacobian(*chain_, *trial_, q_trial_);
-      const Vector6d e_trial = pose_error(trial_->base_T_tool, base_T_target);
+      compute_tool_jacobian(*chain_, trial(), q_trial_);
+      const Vector6d e_trial = pose_error(trial().base_T_tool, base_T_target);
       const double E_trial = weighted_error(e_trial);
       if (E_trial < E) {
         if constexpr (AdaptiveDampingPolicy<Damping>) {
@@ -269,7 +335,7 @@ class LevenbergMarquardt {
         }
         boost = 1.0;
         q_.swap(q_trial_);
-        std::swap(current_, trial_);
+        current_index_ = 1 - current_index_;
         e = e_trial;
         E = E_trial;
       } else {
@@ -296,7 +362,7 @@ class LevenbergMarquardt {
   /// step_ = (Jᵀ W J + λ I)⁻¹ Jᵀ W e, with joints frozen that sit on a limit
   /// and would be pushed past it; plus the optional null-space term.
   void compute_step(const Vector6d& e, double lambda) noexcept {
-    const auto& J = current_->base_J_tool;
+    const auto& J = current().base_J_tool;
     const int n = chain_->dofs();
     // Into a buffer, and a coefficient-wise product: at dynamic size Eigen
     // would otherwise make a temporary and a blocked product, both on the heap.
@@ -334,7 +400,7 @@ class LevenbergMarquardt {
   /// limited joints, and N = I − J⁺ J for the damped pseudo-inverse
   /// J⁺ = (JᵀWJ + λI)⁻¹ JᵀW of this step (its factorisation is reused).
   void add_null_space_motion() noexcept {
-    const auto& J = current_->base_J_tool;
+    const auto& J = current().base_J_tool;
     for (int i = 0; i < chain_->dofs(); ++i) {
       null_motion_[i] = 0.0;
       if (!chain_->joint(i).limits.has_position_limits() || frozen_[i]) continue;
@@ -350,18 +416,43 @@ class LevenbergMarquardt {
     step_ += null_motion_ - null_gradient_;
   }
 
+  LevenbergMarquardt(const Chain<N>& chain, const IkConfig& config, const Damping& damping)
+      : chain_(&chain),
+        config_(config),
+        damping_(damping),
+        data_{KinematicsData<N>(chain), KinematicsData<N>(chain)},
+        q_(chain.dofs()),
+        q_trial_(chain.dofs()),
+        q_best_(chain.dofs()),
+        q_attempt_start_(chain.dofs()),
+        q_seed_wrapped_(chain.dofs()),
+        gradient_(chain.dofs()),
+        step_(chain.dofs()),
+        null_motion_(chain.dofs()),
+        null_gradient_(chain.dofs()),
+        frozen_(chain.dofs()),
+        weighted_J_(6, chain.dofs()),
+        hessian_(chain.dofs(), chain.dofs()),
+        llt_(chain.dofs()),
+        rng_(config.random_seed) {}
+
+
+  KinematicsData<N>& current() noexcept { return data_[current_index_]; }
+  KinematicsData<N>& trial() noexcept { return data_[1 - current_index_]; }
+
   const Chain<N>* chain_;
   IkConfig config_;
   Damping damping_;
   // Kinematics at the accepted point and at the trial point; accepting a
   // step swaps the pointers, not the buffers.
+  // (An index, not pointers, so that the solver can be moved.)
   KinematicsData<N> data_[2];
-  KinematicsData<N>* current_ = &data_[0];
-  KinematicsData<N>* trial_ = &data_[1];
+  int current_index_ = 0;
   JointVector q_;
   JointVector q_trial_;
   JointVector q_best_;
   JointVector q_attempt_start_;
+  JointVector q_seed_wrapped_;  ///< the seed with continuous joints in [−π, π)
   JointVector gradient_;
   JointVector step_;
   JointVector null_motion_;

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <expected>
 #include <limits>
+#include <tuple>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
@@ -79,25 +80,66 @@ struct ResolvedRateResult {
   int limiting_joint = -1;      ///< the joint that set the saturation, if any
 };
 
+/// Checks a `ResolvedRateConfig`: every number finite and within its range
+/// (gains, caps and scales in [0, 1e6] or (0, 1e6], the stop distance ps ≥ 0
+/// and the influence distance pi ≥ ps + 1e-9, so that (d − ps) / (pi − ps)
+/// never divides by zero). The error names the field.
+[[nodiscard]] inline std::expected<void, InputError> validate(const ResolvedRateConfig& c) noexcept {
+  constexpr double big = 1e6;
+  auto within = [](double value, double lo, double hi, bool lo_open, const char* field)
+      -> std::expected<void, InputError> {
+    if (!std::isfinite(value)) return std::unexpected(InputError{InputErrorCode::not_finite, field});
+    if ((lo_open ? !(value > lo) : !(value >= lo)) || !(value <= hi))
+      return std::unexpected(InputError{InputErrorCode::out_of_range, field});
+    return {};
+  };
+  for (const auto& [value, lo, lo_open, field] : {
+           std::tuple{c.linear_gain, 0.0, false, "linear_gain"},
+           std::tuple{c.angular_gain, 0.0, false, "angular_gain"},
+           std::tuple{c.max_linear_speed, 0.0, true, "max_linear_speed"},
+           std::tuple{c.max_angular_speed, 0.0, true, "max_angular_speed"},
+           std::tuple{c.damping, 0.0, true, "damping"},
+           std::tuple{c.manipulability_threshold, 0.0, false, "manipulability_threshold"},
+           std::tuple{c.max_singularity_damping, 0.0, false, "max_singularity_damping"},
+           std::tuple{c.limit_stop_distance, 0.0, false, "limit_stop_distance"},
+           std::tuple{c.limit_damper_gain, 0.0, false, "limit_damper_gain"},
+           std::tuple{c.velocity_scale, 0.0, true, "velocity_scale"},
+           std::tuple{c.characteristic_length, 0.0, true, "characteristic_length"}})
+    if (auto ok = within(value, lo, big, lo_open, field); !ok) return ok;
+  if (auto ok = within(c.limit_influence_distance, c.limit_stop_distance + 1e-9, big, false,
+                       "limit_influence_distance");
+      !ok)
+    return ok;
+  return {};
+}
+
 /// One resolved-rate step per call. Owns its workspace: allocation-free
 /// after construction (at dynamic size, the form that steps into a kept
 /// result), noexcept; bad input is a typed error, never motion.
+///
+/// Built by `create(chain, config)`, which refuses a bad config, or with the
+/// default config by the constructor. It keeps a pointer to the chain, so
+/// it refuses a temporary chain (deleted rvalue overloads).
 template <int N>
 class ResolvedRate {
  public:
   using JointVector = typename Chain<N>::JointVector;
 
-  explicit ResolvedRate(const Chain<N>& chain, ResolvedRateConfig config = {})
-      : chain_(&chain),
-        config_(config),
-        data_(chain),
-        J_free_(6, chain.dofs()),
-        qd_lower_(chain.dofs()),
-        qd_upper_(chain.dofs()),
-        fixed_qd_(chain.dofs()),
-        fixed_(chain.dofs()) {}
+  /// The default config (always valid).
+  explicit ResolvedRate(const Chain<N>& chain) : ResolvedRate(chain, ResolvedRateConfig{}) {}
+  explicit ResolvedRate(const Chain<N>&&) = delete;
+
+  /// A step for `chain` (which must outlive it) with `config`, or the
+  /// config's first bad field.
+  [[nodiscard]] static std::expected<ResolvedRate, InputError> create(const Chain<N>& chain,
+                                                                      const ResolvedRateConfig& config) {
+    if (auto ok = validate(config); !ok) return std::unexpected(ok.error());
+    return ResolvedRate(chain, config);
+  }
+  static std::expected<ResolvedRate, InputError> create(const Chain<N>&&, const ResolvedRateConfig&) = delete;
 
   [[nodiscard]] const ResolvedRateConfig& config() const noexcept { return config_; }
+  [[nodiscard]] const Chain<N>& chain() const noexcept { return *chain_; }
   /// The kinematics of the last step (tool pose, Jacobian).
   [[nodiscard]] const KinematicsData<N>& kinematics() const noexcept { return data_; }
 
@@ -111,12 +153,19 @@ class ResolvedRate {
 
   /// The same step written into `out`, which keeps its storage from call to
   /// call: with N = Eigen::Dynamic this is the form that allocates nothing
-  /// once `out.qd` has its size. On error `out` is left as it was.
+  /// once `out.qd` has its size. On an input error `out` is left as it was.
+  ///
+  /// Input errors: q of the wrong size, not finite or beyond
+  /// `max_joint_magnitude` (q[i] names the joint); a target that is not a
+  /// finite rigid pose or lies beyond `max_position_magnitude`. A step whose
+  /// output came out non-finite (which a validated config and bounded input
+  /// rule out, but it is checked) returns `not_finite` for "qd" with
+  /// `out.qd` zeroed: never a NaN velocity reported as a success.
   template <class Derived>
   std::expected<void, InputError> step(const Eigen::MatrixBase<Derived>& q, const Eigen::Isometry3d& base_T_target,
                                        ResolvedRateResult<N>& out) noexcept {
-    if (auto ok = validate_joint_vector(q, chain_->dofs(), "q"); !ok) return std::unexpected(ok.error());
-    if (auto ok = validate_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
+    if (auto ok = validate_joint_positions(q, chain_->dofs(), "q"); !ok) return std::unexpected(ok.error());
+    if (auto ok = validate_bounded_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
     const int n = chain_->dofs();
     out.limited_by = StepLimit::none;
     out.limiting_joint = -1;
@@ -127,9 +176,10 @@ class ResolvedRate {
     out.pose_error = pose_error(data_.base_T_tool, base_T_target);
     out.twist_commanded.template head<3>() = config_.linear_gain * out.pose_error.template head<3>();
     out.twist_commanded.template tail<3>() = config_.angular_gain * out.pose_error.template tail<3>();
-    if (cap(out.twist_commanded.template head<3>(), config_.max_linear_speed) |
-        cap(out.twist_commanded.template tail<3>(), config_.max_angular_speed))
-      out.limited_by = out.limited_by | StepLimit::twist_cap;
+    // Both halves are capped: no short-circuit.
+    const bool linear_capped = cap(out.twist_commanded.template head<3>(), config_.max_linear_speed);
+    const bool angular_capped = cap(out.twist_commanded.template tail<3>(), config_.max_angular_speed);
+    if (linear_capped || angular_capped) out.limited_by = out.limited_by | StepLimit::twist_cap;
 
     // Singularity damping from the manipulability.
     out.manipulability = manipulability(data_);
@@ -197,10 +247,34 @@ class ResolvedRate {
 
     out.twist_achieved.noalias() = J * out.qd;
     out.achieved_ratio = achieved_ratio(out.twist_commanded, out.twist_achieved);
+    if (!out.qd.allFinite() || !out.twist_achieved.allFinite() || !out.twist_commanded.allFinite() ||
+        !std::isfinite(out.achieved_ratio) || !std::isfinite(out.manipulability)) {
+      out.qd.setZero();
+      return std::unexpected(InputError{InputErrorCode::not_finite, "qd"});
+    }
     return {};
   }
 
  private:
+  ResolvedRate(const Chain<N>& chain, const ResolvedRateConfig& config)
+      : chain_(&chain),
+        config_(config),
+        data_(chain),
+        J_free_(6, chain.dofs()),
+        qd_lower_(chain.dofs()),
+        qd_upper_(chain.dofs()),
+        fixed_qd_(chain.dofs()),
+        fixed_(chain.dofs()) {
+    // Every buffer holds a value, so that moving the step (out of create) copies no indeterminate ones.
+    J_free_.setZero();
+    qd_lower_.setZero();
+    qd_upper_.setZero();
+    fixed_qd_.setZero();
+    fixed_.setConstant(false);
+    JJt_.setIdentity();
+    ldlt_.compute(JJt_);
+  }
+
   /// Scales v down to norm `limit`; true if it had to.
   template <class V>
   static bool cap(V&& v, double limit) noexcept {

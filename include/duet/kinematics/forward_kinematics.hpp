@@ -16,13 +16,14 @@ namespace duet {
 
 /// Fills `data.base_T_joint` and `data.base_T_tool` for joint positions `q`
 /// [rad or m] (dim N). Allocation-free; `q` is trusted to be finite (the
-/// safety layer validates commands before they get here).
+/// safety layer validates commands before they get here). Aborts (DUET_EXPECTS)
+/// if `q` has the wrong size or `data` was not built for `chain`.
 template <int N, class Derived>
 void forward_kinematics(const Chain<N>& chain, KinematicsData<N>& data,
                         const Eigen::MatrixBase<Derived>& q) noexcept {
   const int n = chain.dofs();
   DUET_EXPECTS(q.size() == n, "q has one entry per joint of the chain");
-  DUET_EXPECTS(static_cast<int>(data.base_T_joint.size()) == n, "data was built for this chain");
+  DUET_EXPECTS(data.built_for(chain), "data was built for this chain");
   // All sines and cosines first, in one vectorised pass.
   data.q = q;
   detail::sincos_array(data.q.data(), data.sin_q.data(), data.cos_q.data(), n);
@@ -71,9 +72,11 @@ void forward_kinematics(const Chain<N>& chain, KinematicsData<N>& data,
 }
 
 /// Fills `data.base_T_link` (one frame per `chain.bodies()`) from the joint
-/// frames of the last `forward_kinematics` call.
+/// frames of the last `forward_kinematics` call. Aborts (DUET_EXPECTS) if
+/// `data` was not built for `chain`.
 template <int N>
 void update_link_frames(const Chain<N>& chain, KinematicsData<N>& data) noexcept {
+  DUET_EXPECTS(data.built_for(chain), "data was built for this chain");
   const auto bodies = chain.bodies();
   for (std::size_t b = 0; b < bodies.size(); ++b) {
     const Body& body = bodies[b];

@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 
+#include <duet/core/contract.hpp>
 #include <duet/kinematics/forward_kinematics.hpp>
 #include <duet/kinematics/kinematics_data.hpp>
 #include <duet/model/chain.hpp>
@@ -34,6 +35,7 @@ void compute_tool_jacobian(const Chain<N>& chain, KinematicsData<N>& data,
 /// the last `compute_tool_jacobian` call.
 template <int N>
 void tool_jacobian_in_tool_frame(KinematicsData<N>& data) noexcept {
+  DUET_EXPECTS(data.tool_J_tool.cols() == data.base_J_tool.cols(), "data's Jacobians have one size");
   const Eigen::Matrix3d tool_R_base = data.base_T_tool.linear().transpose();
   // Coefficient-wise products: a blocked one would use the heap for long dynamic-size chains.
   data.tool_J_tool.template topRows<3>().noalias() = tool_R_base.lazyProduct(data.base_J_tool.template topRows<3>());

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdint>
 #include <type_traits>
 #include <vector>
 
@@ -31,7 +32,8 @@ struct KinematicsData {
   using Jacobian = Eigen::Matrix<double, 6, N>;
 
   explicit KinematicsData(const Chain<N>& chain)
-      : q(chain.dofs()),
+      : chain_id_(chain.id()),
+        q(chain.dofs()),
         sin_q(chain.dofs()),
         cos_q(chain.dofs()),
         base_J_tool(6, chain.dofs()),
@@ -46,6 +48,21 @@ struct KinematicsData {
     base_J_tool.setZero();
     tool_J_tool.setZero();
   }
+
+  /// True if this Data was built for `chain` (or a copy of it) and its
+  /// buffers still have that chain's sizes: Pinocchio's `model.check(data)`.
+  /// Every algorithm checks it (DUET_EXPECTS) before it writes.
+  [[nodiscard]] bool built_for(const Chain<N>& chain) const noexcept {
+    const auto n = static_cast<Eigen::Index>(chain.dofs());
+    return chain_id_ == chain.id() && q.size() == n && sin_q.size() == n && cos_q.size() == n &&
+           static_cast<Eigen::Index>(base_T_joint.size()) == n && base_J_tool.cols() == n &&
+           tool_J_tool.cols() == n && base_T_link.size() == chain.bodies().size();
+  }
+
+ private:
+  std::uint64_t chain_id_;  ///< `Chain::id()` of the chain this Data was built for
+
+ public:
 
   /// The joint positions of the last forward kinematics, and their sines
   /// and cosines (dim N).

@@ -3,7 +3,9 @@
 /// `Chain<N>`: the immutable description of a serial kinematic chain between
 /// a base link and a tip link, with fixed joints folded away.
 
+#include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <expected>
 #include <iomanip>
 #include <sstream>
@@ -65,6 +67,14 @@ inline bool is_rigid(const Eigen::Isometry3d& T, double tolerance = 1e-9) {
 }
 
 inline std::string joint_element(const std::string& name) { return "joint '" + name + "'"; }
+
+/// A fresh identity for every chain that `Chain::build` or `with_tool`
+/// makes (never 0, which no chain has): a `KinematicsData` remembers the id
+/// of the chain it was built for, so that using it with another is caught.
+inline std::uint64_t next_chain_id() noexcept {
+  static std::atomic<std::uint64_t> counter{0};
+  return counter.fetch_add(1, std::memory_order_relaxed) + 1;
+}
 
 /// Shortest text that reads back as the same double ("2.24", not "2.240000").
 inline std::string number_text(double value) {
@@ -135,6 +145,7 @@ class Chain {
   static std::expected<Chain, ModelError> build(std::string base_link,
                                                 std::span<const Segment> segments) {
     Chain chain;
+    chain.id_ = detail::next_chain_id();
     chain.base_link_ = std::move(base_link);
     chain.tip_link_ = segments.empty() ? chain.base_link_ : segments.back().child_link;
     chain.bodies_.push_back(Body{chain.base_link_, -1, Eigen::Isometry3d::Identity()});
@@ -201,9 +212,10 @@ class Chain {
     chain.q_max_.resize(n);
     chain.qd_max_.resize(n);
     for (int i = 0; i < n; ++i) {
-      chain.q_min_[i] = chain.joints_[i].limits.lower;
-      chain.q_max_[i] = chain.joints_[i].limits.upper;
-      chain.qd_max_[i] = chain.joints_[i].limits.velocity;
+      const JointLimits& limits = chain.joints_[static_cast<std::size_t>(i)].limits;
+      chain.q_min_[i] = limits.lower;
+      chain.q_max_[i] = limits.upper;
+      chain.qd_max_[i] = limits.velocity;
     }
     return chain;
   }
@@ -215,11 +227,16 @@ class Chain {
       return std::unexpected(ModelError{ModelErrorCode::invalid_transform, {}, "tool of '" + tip_link_ + "'",
                                         "tip_T_tool is not a finite rigid transform"});
     Chain copy = *this;
+    copy.id_ = detail::next_chain_id();  // another tool frame: another chain
     copy.tip_T_tool_ = tip_T_tool;
     copy.last_T_tool_ = last_T_tip_ * tip_T_tool;
     copy.update_reach();
     return copy;
   }
+
+  /// The identity of this chain: unique per `build` and `with_tool`, shared
+  /// by copies (which are equal, being immutable). See `KinematicsData::built_for`.
+  [[nodiscard]] std::uint64_t id() const noexcept { return id_; }
 
   /// Number of moving joints.
   [[nodiscard]] constexpr int dofs() const noexcept {
@@ -266,6 +283,7 @@ class Chain {
     }
   }
 
+  std::uint64_t id_ = 0;
   std::string base_link_;
   std::string tip_link_;
   std::vector<Joint> joints_;

@@ -25,6 +25,9 @@ enum class ModelErrorCode {
   invalid_transform,  ///< a transform that is not finite or not a rigid motion
   unsupported_geometry,  ///< a collision mesh: only spheres, cylinders (capsules) and boxes
   invalid_geometry,   ///< a collision primitive with a size that is not positive
+  too_large,          ///< a text or file beyond the loader's size bound, or an element with too many attributes
+  too_deep,           ///< elements nested deeper than the loader's bound
+  unsupported_mimic,  ///< a chain through a mimic joint (duet treats no joint as dependent)
 };
 
 constexpr std::string_view to_string(ModelErrorCode code) noexcept {
@@ -45,6 +48,9 @@ constexpr std::string_view to_string(ModelErrorCode code) noexcept {
     case ModelErrorCode::invalid_transform: return "invalid transform";
     case ModelErrorCode::unsupported_geometry: return "unsupported geometry";
     case ModelErrorCode::invalid_geometry: return "invalid geometry";
+    case ModelErrorCode::too_large: return "too large";
+    case ModelErrorCode::too_deep: return "nested too deeply";
+    case ModelErrorCode::unsupported_mimic: return "unsupported mimic joint";
   }
   return "unknown error";
 }

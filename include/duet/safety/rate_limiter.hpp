@@ -20,6 +20,7 @@
 
 #include <Eigen/Core>
 
+#include <duet/core/contract.hpp>
 #include <duet/core/input_error.hpp>
 #include <duet/model/chain.hpp>
 
@@ -79,16 +80,26 @@ std::expected<RateLimits<N>, InputError> make_rate_limits(const Chain<N>& chain,
 }
 
 /// What changed a command (bit flags; `none` means it passed unchanged).
+/// Each flag names the constraint that bound the output, read off the
+/// limiter's own bookkeeping of which bound was active (never by comparing
+/// the output with a limit afterwards).
 enum class RateLimit : std::uint8_t {
   none = 0,
   velocity = 1 << 0,        ///< the speed limit, or braking in time to keep it
   acceleration = 1 << 1,
-  jerk = 1 << 2,
+  jerk = 1 << 2,            ///< the jerk limit, or the jerk-limited approach to the command
   position = 1 << 3,        ///< braking in time before a position limit
   /// The joint was already past a limit or unable to stop before it (only
   /// after a reset outside the limits): it may only stop or move back.
   position_infeasible = 1 << 4,
   invalid_command = 1 << 5, ///< NaN/inf in the command: the joints brake to rest
+  /// Faster than the velocity limit, or unable to avoid passing it (after a
+  /// `reset` above it or a lowered limit): returning inside it as fast as the
+  /// acceleration and jerk limits allow, without undershoot.
+  over_speed = 1 << 6,
+  /// Acceleration above its limit (after a `reset` with it or a lowered
+  /// limit): falling back inside it at the full jerk.
+  over_acceleration = 1 << 7,
 };
 constexpr RateLimit operator|(RateLimit a, RateLimit b) noexcept {
   return static_cast<RateLimit>(static_cast<std::uint8_t>(a) | static_cast<std::uint8_t>(b));
@@ -108,8 +119,9 @@ namespace detail {
 /// How far [rad or m] a joint moving with velocity v and acceleration a
 /// still goes in the + direction when it stops as fast as the acceleration
 /// limit A and jerk limit J allow: ramp the acceleration down at J (to −A at
-/// most), hold, ramp it back to 0 as the velocity reaches 0. Never negative;
-/// grows with v and with a, which the limiter's bisection relies on.
+/// most), hold, ramp it back to 0 as the velocity reaches 0. An acceleration
+/// below −A (after a lowered limit) first ramps back up to −A. Never
+/// negative; grows with v and with a, which the limiter's search relies on.
 inline double brake_travel(double v, double a, double A, double J) noexcept {
   double x = 0.0;
   const auto advance = [&](double jerk, double t) {
@@ -124,32 +136,38 @@ inline double brake_travel(double v, double a, double A, double J) noexcept {
     advance(J, (-a - std::sqrt(std::max(a * a - 2.0 * J * v, 0.0))) / J);
     return std::max(x, 0.0);
   }
+  if (a < -A) {  // braking harder than the (new) limit allows: back to −A first
+    advance(J, (-A - a) / J);
+    a = -A;
+  }
   double a_peak = -std::sqrt(J * v + a * a / 2.0);
   double hold = 0.0;
   if (a_peak < -A) {
     hold = (v + (a * a - 2.0 * A * A) / (2.0 * J)) / A;
     a_peak = -A;
   }
-  advance(-J, (a - a_peak) / J);
+  advance(-J, std::max(a - a_peak, 0.0) / J);
   advance(0.0, std::max(hold, 0.0));
   advance(J, -a_peak / J);
   return std::max(x, 0.0);
 }
 
-/// Largest acceleration x this tick after which ramping the acceleration
-/// back to zero, J·dt per tick, keeps the velocity gain within `room` [/s]:
-/// dt·(x + (x − J·dt) + (x − 2·J·dt) + …) ≤ room, summed while positive.
+/// The acceleration x this tick that heads for a velocity `room` [/s] away
+/// (either sign) as fast as the jerk allows while still arriving on it with
+/// zero acceleration: after x, ramping the acceleration back to zero by J·dt
+/// a tick changes the velocity by dt·(x + (x ∓ J·dt) + …) = room at most.
 /// Exact for the ticked ramp, so a command stream that keeps its limits is
 /// never held back by it, and following it lands on the velocity exactly.
-inline double acceleration_towards_ceiling(double room, double J, double dt) noexcept {
-  if (room <= 0.0) return room / dt;  // at or over the ceiling: back down
+/// Continuous and increasing in `room`, odd, zero at zero.
+inline double acceleration_towards(double room, double J, double dt) noexcept {
+  const double r = std::abs(room);
   // With m full jerk steps after this tick, the gain is dt·((m+1)·x − J·dt·m(m+1)/2),
-  // and m is the largest with m(m+1)/2 ≤ room / (J·dt²).
-  const double steps = room / (J * dt * dt);
+  // and m is the largest with m(m+1)/2 ≤ r / (J·dt²).
+  const double steps = r / (J * dt * dt);
   double m = std::floor((std::sqrt(1.0 + 8.0 * steps) - 1.0) / 2.0);
   if ((m + 1.0) * (m + 2.0) / 2.0 <= steps) m += 1.0;  // rounding of the sqrt
   if (m > 0.0 && m * (m + 1.0) / 2.0 > steps) m -= 1.0;
-  return room / (dt * (m + 1.0)) + J * dt * m / 2.0;
+  return std::copysign(r / (dt * (m + 1.0)) + J * dt * m / 2.0, room);
 }
 
 }  // namespace detail
@@ -157,61 +175,116 @@ inline double acceleration_towards_ceiling(double room, double J, double dt) noe
 /// Velocity, acceleration and jerk limiter for one arm's joint commands, at
 /// a fixed control period. Holds the limits (model) and the last output with
 /// the position it leads to (state). Not thread-safe: one per arm, called
-/// from the control thread. `limit` allocates nothing and never throws.
+/// from the control thread. `limit`, `reset` and `set_limits` allocate
+/// nothing and never throw.
 ///
 /// The position is integrated from the commands (each held for one period),
 /// so the limiter must be `reset` to the measured state whenever control
 /// (re)starts: on every entry to ACTIVE, so no stale command survives a pause.
+///
+/// Every state the limiter can be put in is handled: a reset above the speed
+/// limit or with an acceleration, a reset past a position limit, limits
+/// changed while moving (`set_limits`, e.g. entering a reduced-speed mode).
+/// The output returns inside the limits as fast as A and J allow, never
+/// reversing against the command, and the status says `over_speed`.
 template <int N>
 class RateLimiter {
  public:
   using JointVector = Eigen::Matrix<double, N, 1>;
 
-  /// Checks the limits (positive and finite; position_min < position_max)
-  /// and the period [s]. The state starts at rest at the range's centre and
-  /// must be `reset` to the measured state before use.
-  static std::expected<RateLimiter, InputError> create(const RateLimits<N>& limits, double period_s) {
+  /// Checks limits: positive and finite velocity, acceleration and jerk
+  /// limits; position_min < position_max, not NaN (±infinity for continuous
+  /// joints); all of one size. The typed error names the field and joint.
+  /// The ranges `check` and `create` accept: limits in [min_limit, max_*]
+  /// (per second, per s², per s³) and a period in [min_period_s, max_period_s].
+  static constexpr double min_limit = 1e-6;
+  static constexpr double max_velocity = 1e3;
+  static constexpr double max_acceleration = 1e6;
+  static constexpr double max_jerk = 1e9;
+  static constexpr double min_period_s = 1e-6;
+  static constexpr double max_period_s = 1.0;
+
+  static std::expected<void, InputError> check(const RateLimits<N>& limits) noexcept {
     const auto bad = [](const char* what, int i) {
       return std::unexpected(InputError{InputErrorCode::out_of_range, what, i});
     };
-    if (!(std::isfinite(period_s) && period_s > 0.0)) return bad("period_s", -1);
     const auto n = limits.velocity_max.size();
     if (limits.position_min.size() != n || limits.position_max.size() != n ||
         limits.acceleration_max.size() != n || limits.jerk_max.size() != n)
       return std::unexpected(InputError{InputErrorCode::wrong_size, "limits"});
-    const auto positive = [](double x) { return std::isfinite(x) && x > 0.0; };
+    // Beyond what a physical joint has, the limiter's arithmetic breaks
+    // down: a subnormal J·dt² divides 0 by 0, and a huge A·dt² braking margin
+    // is wider than the joint's range. Inside these ranges every product
+    // with a period in [min_period_s, max_period_s] is a normal number.
+    const auto within_range = [](double x, double hi) { return std::isfinite(x) && x >= min_limit && x <= hi; };
     for (int i = 0; i < n; ++i) {
-      if (!positive(limits.velocity_max[i])) return bad("velocity_max", i);
-      if (!positive(limits.acceleration_max[i])) return bad("acceleration_max", i);
-      if (!positive(limits.jerk_max[i])) return bad("jerk_max", i);
+      if (!within_range(limits.velocity_max[i], max_velocity)) return bad("velocity_max", i);
+      if (!within_range(limits.acceleration_max[i], max_acceleration)) return bad("acceleration_max", i);
+      if (!within_range(limits.jerk_max[i], max_jerk)) return bad("jerk_max", i);
       if (!(limits.position_min[i] < limits.position_max[i]) || std::isnan(limits.position_min[i]) ||
           std::isnan(limits.position_max[i]))
         return bad("position_min/position_max", i);
     }
+    return {};
+  }
+
+  /// Checks the limits (see `check`) and the period [s]. The state starts at
+  /// rest at the range's centre and must be `reset` to the measured state
+  /// before use.
+  static std::expected<RateLimiter, InputError> create(const RateLimits<N>& limits, double period_s) {
+    if (!(std::isfinite(period_s) && period_s >= min_period_s && period_s <= max_period_s))
+      return std::unexpected(InputError{InputErrorCode::out_of_range, "period_s"});
+    if (auto checked = check(limits); !checked) return std::unexpected(checked.error());
     return RateLimiter(limits, period_s);
   }
 
-  /// Starts from the measured positions and velocities (dim N) with zero
-  /// acceleration, forgetting every earlier command. Nothing changes on error.
-  template <class Q, class V>
+  /// New limits on a live limiter (e.g. a reduced-speed mode on or off), same
+  /// size, checked as in `create`; the state is kept. From the next tick the
+  /// output obeys them; where the state is outside them (faster than a lowered
+  /// speed limit, accelerating harder than a lowered acceleration limit) it
+  /// returns inside as fast as the new limits allow and says so
+  /// (`over_speed`, `over_acceleration`). Nothing changes on error.
+  std::expected<void, InputError> set_limits(const RateLimits<N>& limits) noexcept {
+    if (limits.velocity_max.size() != dofs()) return std::unexpected(InputError{InputErrorCode::wrong_size, "limits"});
+    if (auto checked = check(limits); !checked) return checked;
+    limits_ = limits;  // same sizes: no allocation
+    return {};
+  }
+
+  /// Starts from the measured positions, velocities and accelerations (dim
+  /// N), forgetting every earlier command. Any finite state is accepted, also
+  /// beyond the limits: the output then returns inside them. Nothing changes
+  /// on error.
+  template <class Q, class V, class A>
   std::expected<void, InputError> reset(const Eigen::MatrixBase<Q>& q_measured,
-                                        const Eigen::MatrixBase<V>& qd_measured) noexcept {
+                                        const Eigen::MatrixBase<V>& qd_measured,
+                                        const Eigen::MatrixBase<A>& qdd_measured) noexcept {
     if (q_measured.size() != dofs()) return std::unexpected(InputError{InputErrorCode::wrong_size, "q_measured"});
     if (qd_measured.size() != dofs()) return std::unexpected(InputError{InputErrorCode::wrong_size, "qd_measured"});
+    if (qdd_measured.size() != dofs()) return std::unexpected(InputError{InputErrorCode::wrong_size, "qdd_measured"});
     for (int i = 0; i < dofs(); ++i) {
       if (!std::isfinite(q_measured[i])) return std::unexpected(InputError{InputErrorCode::not_finite, "q_measured", i});
       if (!std::isfinite(qd_measured[i])) return std::unexpected(InputError{InputErrorCode::not_finite, "qd_measured", i});
+      if (!std::isfinite(qdd_measured[i]))
+        return std::unexpected(InputError{InputErrorCode::not_finite, "qdd_measured", i});
     }
     q_ = q_measured;
     qd_ = qd_measured;
-    qdd_.setZero();
+    qdd_ = qdd_measured;
     following_.setConstant(true);
+    reasons_.setZero();
     return {};
+  }
+  /// With zero acceleration.
+  template <class Q, class V>
+  std::expected<void, InputError> reset(const Eigen::MatrixBase<Q>& q_measured,
+                                        const Eigen::MatrixBase<V>& qd_measured) noexcept {
+    return reset(q_measured, qd_measured, JointVector::Zero(dofs()));
   }
   /// At rest at the measured positions.
   template <class Q>
   std::expected<void, InputError> reset(const Eigen::MatrixBase<Q>& q_measured) noexcept {
-    return reset(q_measured, JointVector::Zero(dofs()));
+    return reset(q_measured, JointVector::Zero(dofs()), JointVector::Zero(dofs()));
   }
 
   /// Limits one command qd_command (dim N) into qd_out (dim N). A command
@@ -219,19 +292,16 @@ class RateLimiter {
   /// and the result says so. qd_out may not alias qd_command.
   template <class In, class Out>
   RateLimitResult limit(const Eigen::MatrixBase<In>& qd_command, Eigen::MatrixBase<Out>& qd_out) noexcept {
-    RateLimitResult result;
-    const bool command_ok = qd_command.allFinite();
-    if (!command_ok) result.limited_by = RateLimit::invalid_command;
-    for (int i = 0; i < dofs(); ++i) {
-      const double wanted = command_ok ? qd_command[i] : 0.0;
-      const RateLimit joint = limit_joint(i, wanted);
-      qd_out[i] = qd_[i];
-      if (joint != RateLimit::none || !command_ok) {
-        result.limited_by |= joint;
-        if (result.first_limited_joint < 0) result.first_limited_joint = i;
-      }
-    }
-    return result;
+    return run(qd_command, qd_out, true);
+  }
+
+  /// One tick of the controlled stop (SAFE-STOP) into qd_out (dim N): every
+  /// joint heads for rest along the jerk-limited approach, never following a
+  /// step to zero that its acceleration could not hold (which would overshoot
+  /// and come back), and keeps every limit as `limit` does. At rest it stays.
+  template <class Out>
+  RateLimitResult brake(Eigen::MatrixBase<Out>& qd_out) noexcept {
+    return run(JointVector::Zero(dofs()), qd_out, false);
   }
 
   [[nodiscard]] int dofs() const noexcept { return static_cast<int>(limits_.velocity_max.size()); }
@@ -242,6 +312,11 @@ class RateLimiter {
   [[nodiscard]] const JointVector& position() const noexcept { return q_; }
   [[nodiscard]] const JointVector& velocity() const noexcept { return qd_; }
   [[nodiscard]] const JointVector& acceleration() const noexcept { return qdd_; }
+  /// What bound joint i in the last tick (`none`: its command passed).
+  [[nodiscard]] RateLimit limited_by(int joint) const noexcept {
+    DUET_EXPECTS(joint >= 0 && joint < dofs(), "a joint of this limiter");
+    return static_cast<RateLimit>(reasons_[joint]);
+  }
 
  private:
   RateLimiter(const RateLimits<N>& limits, double period_s)
@@ -250,44 +325,83 @@ class RateLimiter {
         q_((limits.position_min + limits.position_max) / 2.0),
         qd_(JointVector::Zero(limits.velocity_max.size())),
         qdd_(JointVector::Zero(limits.velocity_max.size())),
-        following_(Eigen::Matrix<bool, N, 1>::Constant(limits.velocity_max.size(), true)) {
+        following_(Eigen::Matrix<bool, N, 1>::Constant(limits.velocity_max.size(), true)),
+        reasons_(Eigen::Matrix<std::uint8_t, N, 1>::Zero(limits.velocity_max.size())) {
     for (int i = 0; i < dofs(); ++i)
       if (!std::isfinite(q_[i])) q_[i] = 0.0;  // continuous joints
+  }
+
+  template <class In, class Out>
+  RateLimitResult run(const Eigen::MatrixBase<In>& qd_command, Eigen::MatrixBase<Out>& qd_out, bool may_follow) noexcept {
+    DUET_EXPECTS(qd_command.size() == dofs(), "qd_command has one entry per joint");
+    DUET_EXPECTS(qd_out.size() == dofs(), "qd_out has one entry per joint");
+    RateLimitResult result;
+    const bool command_ok = qd_command.allFinite();
+    if (!command_ok) result.limited_by = RateLimit::invalid_command;
+    for (int i = 0; i < dofs(); ++i) {
+      const double wanted = command_ok ? qd_command[i] : 0.0;
+      if (!may_follow && qd_[i] != wanted) following_[i] = false;
+      const RateLimit joint = limit_joint(i, wanted);
+      reasons_[i] = static_cast<std::uint8_t>(command_ok ? joint : joint | RateLimit::invalid_command);
+      qd_out[i] = qd_[i];
+      if (joint != RateLimit::none || !command_ok) {
+        result.limited_by |= joint;
+        if (result.first_limited_joint < 0) result.first_limited_joint = i;
+      }
+    }
+    return result;
   }
 
   RateLimit limit_joint(int i, double wanted) noexcept {
     const double dt = dt_, v = qd_[i], a = qdd_[i];
     const double V = limits_.velocity_max[i], A = limits_.acceleration_max[i], J = limits_.jerk_max[i];
+    const auto towards = [&](double room) { return detail::acceleration_towards(room, J, dt); };
 
-    // The window this tick: the jerk and acceleration limits, then the
-    // velocity limits in the form that still allows ramping a back to 0.
+    // The window [lo, hi] for this tick's acceleration, each end with the
+    // constraint that set it. The jerk limit always holds; the acceleration
+    // limit too, except that an acceleration left above a lowered limit
+    // comes back at the full jerk.
     const double jerk_lo = a - J * dt, jerk_hi = a + J * dt;
-    const double vel_lo = -detail::acceleration_towards_ceiling(V + v, J, dt);
-    const double vel_hi = detail::acceleration_towards_ceiling(V - v, J, dt);
-    double lo = std::max({jerk_lo, -A, vel_lo});
-    double hi = std::min({jerk_hi, A, vel_hi});
-    if (lo > hi) lo = hi = std::max(jerk_lo, std::min(jerk_hi, 0.5 * (lo + hi)));  // rounding only
-    const auto clamp = [&](double x) { return std::min(std::max(x, lo), hi); };
+    double lo = jerk_lo, hi = jerk_hi;
+    RateLimit lo_by = RateLimit::jerk, hi_by = RateLimit::jerk;
+    const bool over_acceleration = jerk_lo > A || jerk_hi < -A;
+    if (jerk_lo > A) {
+      hi = lo, hi_by = lo_by = RateLimit::over_acceleration;
+    } else if (jerk_hi < -A) {
+      lo = hi, hi_by = lo_by = RateLimit::over_acceleration;
+    } else {
+      if (-A > lo) lo = -A, lo_by = RateLimit::acceleration;
+      if (A < hi) hi = A, hi_by = RateLimit::acceleration;
+    }
+    // The velocity limits, in the form that still lets the acceleration ramp
+    // back to zero on them. Beyond them, or unable to avoid passing them, the
+    // joint heads back as fast as the window allows: the bound gives way to
+    // the hardest braking in the window, and the whole tick is over-speed.
+    const double ceiling = towards(V - v), floor = towards(-V - v);
+    const bool over_speed = std::abs(v) > V || ceiling < lo || floor > hi;
+    const RateLimit velocity_by = over_speed ? RateLimit::over_speed : RateLimit::velocity;
+    if (ceiling < hi) hi = std::max(ceiling, lo), hi_by = velocity_by;
+    if (floor > lo) lo = std::min(floor, hi), lo_by = velocity_by;
+    const auto clamp = [&](double x, RateLimit& why) {
+      if (x < lo) return why = lo_by, lo;
+      if (x > hi) return why = hi_by, hi;
+      return x;
+    };
 
     // Follow the command while it keeps the limits. Once off it, head for
     // the commanded velocity as fast as the jerk allows while still able to
-    // arrive on it with zero acceleration (no overshoot), and follow again
-    // from the tick that lands on it.
-    const auto acceleration_for = [&](double target, bool may_follow) {
-      const double asked = (target - v) / dt;
-      if (may_follow && asked >= lo && asked <= hi) return asked;
-      return clamp(target >= v ? detail::acceleration_towards_ceiling(target - v, J, dt)
-                               : -detail::acceleration_towards_ceiling(v - target, J, dt));
-    };
+    // arrive on it with zero acceleration (no overshoot, so never a reversal
+    // against it), and follow again from the tick that lands on it.
     const double asked = (wanted - v) / dt;
-    double x = acceleration_for(wanted, following_[i]);
     RateLimit why = RateLimit::none;
-    if (x != asked) {
-      why = x == jerk_lo || x == jerk_hi ? RateLimit::jerk
-          : x == -A || x == A             ? RateLimit::acceleration
-          : x == vel_lo || x == vel_hi    ? RateLimit::velocity
-                                          : RateLimit::jerk;  // on the approach to the command
+    double x = asked;
+    if (!(following_[i] && asked >= lo && asked <= hi)) {
+      why = RateLimit::jerk;  // on the approach, unless a bound is met
+      x = clamp(towards(wanted - v), why);
+      if (x == asked) why = RateLimit::none;  // landed on the command: passes bit for bit
     }
+    if (over_speed) why = RateLimit::over_speed;  // what this tick is about, whatever bound met
+    if (over_acceleration) why |= RateLimit::over_acceleration;
 
     // Position limits, through q̃ = q − v·dt/2: with each command held for a
     // period, q̃ moves by the trapezoid of consecutive velocities, which is
@@ -298,43 +412,72 @@ class RateLimiter {
     const double margin = A * dt * dt / 2.0;
     const double q_hi = limits_.position_max[i], q_lo = limits_.position_min[i];
     // Furthest point reached when stopping after accelerating by x this
-    // tick (increasing in x, with a step where it starts to move on).
-    const auto reach_up = [&](double acc) {
+    // tick (increasing in x, with a step where it starts to move on; an
+    // acceleration the next tick can zero, |x| ≤ J·dt, moves nothing on).
+    // v1 = v + acc·dt, with the rounding residue of landing on v = 0 (acc =
+    // −v/dt) taken as 0: it must not switch the reach's margin on.
+    const auto next_velocity = [&](double acc) {
       const double v1 = v + acc * dt;
+      return std::abs(v1) <= 4.0 * std::numeric_limits<double>::epsilon() * std::abs(v) ? 0.0 : v1;
+    };
+    const auto reach_up = [&](double acc) {
+      const double v1 = next_velocity(acc);
       const double travel = detail::brake_travel(v1, acc, A, J);
-      return q_mid + (v + v1) * dt / 2.0 + travel + (v1 > 0.0 || travel > 0.0 ? margin : 0.0);
+      return q_mid + (v + v1) * dt / 2.0 + travel + (v1 > 0.0 || (travel > 0.0 && acc > J * dt) ? margin : 0.0);
     };
     const auto reach_down = [&](double acc) {
-      const double v1 = v + acc * dt;
+      const double v1 = next_velocity(acc);
       const double travel = detail::brake_travel(-v1, -acc, A, J);
-      return q_mid + (v + v1) * dt / 2.0 - travel - (v1 < 0.0 || travel > 0.0 ? margin : 0.0);
+      return q_mid + (v + v1) * dt / 2.0 - travel - (v1 < 0.0 || (travel > 0.0 && -acc > J * dt) ? margin : 0.0);
     };
-    // The search aims `slack` inside the limit, so that braking along the
-    // boundary (where reach stays constant) never turns infeasible by rounding.
+    // Each limit bounds x from one side. The search aims `slack` inside the
+    // limit, so that braking along the boundary (where reach stays constant)
+    // never turns infeasible by rounding. A joint that cannot stop before a
+    // limit (past it after a reset, or a lowered acceleration limit) brakes
+    // as hard as the window allows while it still moves out (but not past
+    // v = 0 in one tick), which passes the limit by the least any profile
+    // can, and then may only stop (landing at rest) or move back.
     constexpr double slack = 1e-10;
+    RateLimit ignored;
+    bool braking_for_max = false;
     if (std::isfinite(q_hi) && reach_up(x) > q_hi - slack) {
       if (reach_up(lo) > q_hi) {
+        x = v > 0.0 ? std::min(hi, std::max(lo, -v / dt)) : std::min(x, clamp(towards(-v), ignored));
         why |= RateLimit::position_infeasible;
-        x = acceleration_for(std::min(wanted, 0.0), false);  // stop or move back only
       } else {
         x = reach_up(lo) > q_hi - slack ? lo : largest_below(reach_up, lo, x, q_hi - slack);
         why |= RateLimit::position;
       }
+      braking_for_max = true;
     }
     if (std::isfinite(q_lo) && reach_down(x) < q_lo + slack) {
+      double bound;
+      RateLimit bound_why;
       if (reach_down(hi) < q_lo) {
-        why |= RateLimit::position_infeasible;
-        x = acceleration_for(std::max(wanted, 0.0), false);
+        bound = v < 0.0 ? std::max(lo, std::min(hi, -v / dt)) : clamp(towards(-v), ignored);
+        bound_why = RateLimit::position_infeasible;
       } else {
         const auto mirrored = [&](double acc) { return -reach_down(-acc); };
-        x = reach_down(hi) < q_lo + slack ? hi : -largest_below(mirrored, -hi, -x, -(q_lo + slack));
-        why |= RateLimit::position;
+        bound = reach_down(hi) < q_lo + slack ? hi : -largest_below(mirrored, -hi, -x, -(q_lo + slack));
+        bound_why = RateLimit::position;
       }
+      // Both limits bind only when the range is shorter than the stop: then
+      // braking the motion under way wins, so a joint below q_min that moves
+      // up still brakes for q_max.
+      const bool moving_up = v + x * dt > 0.0 || (v + x * dt == 0.0 && v > 0.0);
+      if (bound > x && !(braking_for_max && moving_up)) x = bound;
+      why |= bound_why;
     }
 
     // Unchanged commands pass bit for bit.
     following_[i] = why == RateLimit::none;
-    const double v_next = following_[i] ? wanted : v + x * dt;
+    double v_next = following_[i] ? wanted : v + x * dt;
+    // Landing on a speed limit may miss it by a rounding error: land on it
+    // exactly where the jerk window allows.
+    if (!following_[i] && std::abs(v_next) > V && std::abs(v_next) - V <= 1e-12 * V) {
+      const double x_on_limit = (std::copysign(V, v_next) - v) / dt;
+      if (x_on_limit >= jerk_lo && x_on_limit <= jerk_hi) v_next = std::copysign(V, v_next), x = x_on_limit;
+    }
     qdd_[i] = following_[i] ? asked : x;
     qd_[i] = v_next;
     q_[i] += v_next * dt;
@@ -375,6 +518,7 @@ class RateLimiter {
   /// joint only returns by landing on the command with an acceleration it
   /// can ramp to zero, so leaving a limit never overshoots.
   Eigen::Matrix<bool, N, 1> following_;
+  Eigen::Matrix<std::uint8_t, N, 1> reasons_;  ///< per joint: the RateLimit flags of the last tick
 };
 
 }  // namespace duet

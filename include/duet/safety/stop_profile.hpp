@@ -1,103 +1,105 @@
 #pragma once
 /// @file
-/// The controlled stop: every joint decelerates from its current velocity to
-/// zero within its acceleration and jerk limits, all joints along one common
-/// time profile, so they stop together and the arm keeps its direction of
-/// motion in joint space (a straight line) while it stops.
+/// The controlled stop of SAFE-STOP (stop category 1): every joint brakes
+/// from its current velocity and acceleration to rest within its velocity,
+/// acceleration and jerk limits and before its position limits.
+///
+/// One braking rule for the limiter and the stop: the stop *is* the
+/// `RateLimiter` driven to a zero command (`RateLimiter::brake`: its
+/// jerk-limited approach, without following a step to zero it could not hold). The limiter only ever picks an
+/// acceleration from which the fastest jerk-limited stop still keeps every
+/// limit (its "can still stop" test, with the braking reserve before each
+/// position limit), so a stop by the same rule from the limiter's state is
+/// feasible by construction, starts from the current acceleration (no jerk
+/// step on the first tick) and spends exactly the reserve the limiter kept.
+/// A synchronised stop (all joints along one time profile, a straight line
+/// in joint space) was dropped: it slows the quick-to-stop joints down, so
+/// they travel further than the reserve the limiter kept for them (with the
+/// Gen3's limits 0.46 mrad against 0.015 mrad), and it could not start from a
+/// non-zero acceleration. Each joint now stops as soon as its own limits
+/// allow; the joints do not keep a common direction while they stop.
 
-#include <algorithm>
-#include <cmath>
+#include <expected>
+#include <optional>
+#include <utility>
 
 #include <Eigen/Core>
 
+#include <duet/core/input_error.hpp>
+#include <duet/safety/rate_limiter.hpp>
+
 namespace duet {
 
-/// Velocity of joint i during the stop: v_i(t) = v_i(0) · s(t), where s falls
-/// from 1 to 0 over T with a trapezoidal deceleration: ramps of r·T at the
-/// jerk limit at both ends, a plateau between. T and r are the smallest the
-/// slowest-to-stop joint allows, so the stop is as short as the limits allow
-/// for a synchronised stop of this shape.
+/// A stop in progress, one tick per control period. Default-constructed it
+/// has no limits and nothing to stop: `finished()` and `tick` commands rest.
+/// `tick` allocates nothing and never throws; so do both `start`s once the
+/// stop holds a limiter of the same size (always, for a fixed N).
 template <int N>
 class StopProfile {
  public:
   using JointVector = Eigen::Matrix<double, N, 1>;
 
   StopProfile() = default;
-  explicit StopProfile(int dofs) : v0_(JointVector::Zero(dofs)) {}
 
-  /// Plans the stop from velocities qd0 [rad/s] with limits qdd_max
-  /// [rad/s²] and jerk_max [rad/s³] (all dim N, limits positive).
-  template <class V, class A, class J>
-  void start(const Eigen::MatrixBase<V>& qd0, const Eigen::MatrixBase<A>& qdd_max,
-             const Eigen::MatrixBase<J>& jerk_max) noexcept {
-    v0_ = qd0;
-    // T(r) = max_i max(|v_i| / (A_i (1 − r)), sqrt(|v_i| / (J_i r (1 − r)))):
-    // convex enough in r on (0, ½] for a golden-section search.
-    auto duration = [&](double r) {
-      double T = 0.0;
-      for (int i = 0; i < v0_.size(); ++i) {
-        const double v = std::abs(v0_[i]);
-        T = std::max({T, v / (qdd_max[i] * (1.0 - r)), std::sqrt(v / (jerk_max[i] * r * (1.0 - r)))});
-      }
-      return T;
-    };
-    double lo = 1e-3, hi = 0.5;
-    constexpr double golden = 0.6180339887498949;
-    double a = hi - golden * (hi - lo), b = lo + golden * (hi - lo);
-    double Ta = duration(a), Tb = duration(b);
-    for (int it = 0; it < 40; ++it) {
-      if (Ta < Tb) {
-        hi = b;
-        b = a;
-        Tb = Ta;
-        a = hi - golden * (hi - lo);
-        Ta = duration(a);
-      } else {
-        lo = a;
-        a = b;
-        Ta = Tb;
-        b = lo + golden * (hi - lo);
-        Tb = duration(b);
-      }
-    }
-    ramp_fraction_ = 0.5 * (lo + hi);
-    duration_ = duration(ramp_fraction_);
+  /// A stop with its own limits and period [s], checked as
+  /// `RateLimiter::create` checks them (positive, finite; typed error naming
+  /// the field and joint). At rest until started.
+  static std::expected<StopProfile, InputError> create(const RateLimits<N>& limits, double period_s) {
+    auto limiter = RateLimiter<N>::create(limits, period_s);
+    if (!limiter) return std::unexpected(limiter.error());
+    StopProfile stop;
+    stop.limiter_ = std::move(*limiter);
+    return stop;
   }
 
-  /// Total stop time [s]; 0 when already at rest.
-  [[nodiscard]] double duration() const noexcept { return duration_; }
-  [[nodiscard]] bool finished(double t) const noexcept { return t >= duration_; }
-
-  /// The velocity scale s(t) ∈ [0, 1], t in seconds since start.
-  [[nodiscard]] double scale(double t) const noexcept {
-    if (duration_ <= 0.0 || t >= duration_) return 0.0;
-    if (t <= 0.0) return 1.0;
-    const double T = duration_, r = ramp_fraction_ * T;
-    const double peak = 1.0 / (T - r);  // plateau deceleration of s [1/s]
-    const double jerk = peak / r;
-    // ∫ of the deceleration up to t.
-    double used;
-    if (t < r) used = 0.5 * jerk * t * t;
-    else if (t < T - r) used = 0.5 * peak * r + peak * (t - r);
-    else {
-      const double left = T - t;
-      used = 1.0 - 0.5 * jerk * left * left;
-    }
-    return std::clamp(1.0 - used, 0.0, 1.0);
+  /// Stops from the limiter's state (positions, last output, its
+  /// acceleration) under its limits and period: the usual start on entering
+  /// SAFE-STOP. Never fails: the limiter's state is always finite.
+  void start(const RateLimiter<N>& limiter) noexcept {
+    limiter_ = limiter;  // same size: copies into the kept storage
+    ticks_ = 0;
   }
 
-  /// Joint velocities at time t since start (dim N).
+  /// Stops from a measured state (dim N): positions, velocities,
+  /// accelerations, under the limits of `create`. A NaN or infinite entry is
+  /// a typed error naming it, and nothing changes: start from the limiter's
+  /// own state instead. A stop without limits (default-constructed) refuses.
+  template <class Q, class V, class A>
+  std::expected<void, InputError> start(const Eigen::MatrixBase<Q>& q, const Eigen::MatrixBase<V>& qd,
+                                        const Eigen::MatrixBase<A>& qdd) noexcept {
+    if (!limiter_) return std::unexpected(InputError{InputErrorCode::out_of_range, "limits"});
+    auto r = limiter_->reset(q, qd, qdd);
+    if (r) ticks_ = 0;
+    return r;
+  }
+
+  /// One period of the stop: the joint velocities to send now (dim N). The
+  /// result is the limiter's `brake` (`velocity`, `acceleration`,
+  /// `jerk`, `position` name the limit that shapes the braking).
   template <class Out>
-  void velocity(double t, Eigen::MatrixBase<Out>& qd) const noexcept {
-    qd = scale(t) * v0_;
+  RateLimitResult tick(Eigen::MatrixBase<Out>& qd_out) noexcept {
+    if (!limiter_) {
+      qd_out.setZero();
+      return {};
+    }
+    ++ticks_;
+    return limiter_->brake(qd_out);
   }
 
-  [[nodiscard]] const JointVector& initial_velocity() const noexcept { return v0_; }
+  /// At rest: zero velocity and zero acceleration on every joint, so every
+  /// later tick commands rest as well.
+  [[nodiscard]] bool finished() const noexcept {
+    return !limiter_ || (limiter_->velocity().isZero(0.0) && limiter_->acceleration().isZero(0.0));
+  }
+  /// Ticks since the last start.
+  [[nodiscard]] int ticks() const noexcept { return ticks_; }
+  [[nodiscard]] int dofs() const noexcept { return limiter_ ? limiter_->dofs() : (N > 0 ? N : 0); }
+  /// The limiter that runs the stop (state and limits), if any.
+  [[nodiscard]] const std::optional<RateLimiter<N>>& limiter() const noexcept { return limiter_; }
 
  private:
-  JointVector v0_;
-  double duration_ = 0.0;
-  double ramp_fraction_ = 0.25;
+  std::optional<RateLimiter<N>> limiter_;
+  int ticks_ = 0;
 };
 
 }  // namespace duet

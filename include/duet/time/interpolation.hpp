@@ -50,13 +50,19 @@ struct Interpolation<Eigen::Quaterniond> {
   static bool valid(const Eigen::Quaterniond& x) noexcept {
     return x.coeffs().allFinite() && std::abs(x.squaredNorm() - 1.0) < 2.0 * rotation_tolerance;
   }
+  /// Slerp of the normalised ends, normalised again: the inputs are unit
+  /// only to the tolerance, and the result must pass `valid` (and give an
+  /// orthonormal matrix) whatever s.
   static Eigen::Quaterniond interpolate(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b,
                                         double s) noexcept {
-    return a.slerp(s, b);
+    return a.normalized().slerp(s, b.normalized()).normalized();
   }
 };
 
-/// Poses: linear in translation, slerp in rotation.
+/// Poses: linear in translation, slerp in rotation. The rotation is rebuilt
+/// from normalised quaternions, so an interpolated pose is orthonormal to
+/// rounding and passes `valid` even when the ends were sheared up to the
+/// tolerance.
 template <>
 struct Interpolation<Eigen::Isometry3d> {
   static bool valid(const Eigen::Isometry3d& x) noexcept { return validate_pose(x, "sample").has_value(); }
@@ -64,7 +70,9 @@ struct Interpolation<Eigen::Isometry3d> {
                                        double s) noexcept {
     Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
     out.translation() = a.translation() + s * (b.translation() - a.translation());
-    out.linear() = Eigen::Quaterniond(a.linear()).slerp(s, Eigen::Quaterniond(b.linear())).toRotationMatrix();
+    const Eigen::Quaterniond qa = Eigen::Quaterniond(Eigen::Matrix3d(a.linear())).normalized();
+    const Eigen::Quaterniond qb = Eigen::Quaterniond(Eigen::Matrix3d(b.linear())).normalized();
+    out.linear() = qa.slerp(s, qb).normalized().toRotationMatrix();
     return out;
   }
 };

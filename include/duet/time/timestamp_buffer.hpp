@@ -2,12 +2,17 @@
 /// @file
 /// `TimestampBuffer<T, Capacity>`: the recent history of a timestamped signal
 /// (joint states, poses), looked up at any time inside it, interpolated,
-/// never extrapolated. Fixed capacity, allocation-free, noexcept.
+/// never extrapolated. Fixed capacity, allocation-free, noexcept. Every time
+/// difference is overflow-safe: stamps ~292 years apart (or
+/// `time_point::min()` / `max()`) read as a gap, never as "close".
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstddef>
+#include <expected>
 
+#include <duet/core/input_error.hpp>
 #include <duet/time/clock.hpp>
 #include <duet/time/interpolation.hpp>
 
@@ -18,7 +23,11 @@ enum class InsertStatus {
   reordered,              ///< older than the newest, inside the reorder window: placed in order
   replaced,               ///< a sample with the same stamp was there: the new one wins
   rejected_invalid,       ///< Interpolation<T>::valid said no (NaN, non-unit quaternion, …)
+  rejected_stamp_not_finite,  ///< the stamp or the arrival time is NaN or ±inf (floating-point
+                              ///< clocks); nothing was changed
   rejected_too_old,       ///< older than everything a full buffer holds
+  rejected_stamp_ahead,   ///< stamped further after its arrival than max_stamp_ahead: a wrong
+                          ///< clock; nothing was changed (so it cannot lock out good samples)
   rejected_clock_jump,    ///< older than the newest by more than the reorder window: the
                           ///< source's clock jumped back; nothing was changed
 };
@@ -34,6 +43,7 @@ enum class LookupStatus {
   too_new,        ///< after the newest sample (duet does not extrapolate)
   gap_too_large,  ///< the samples around it are further apart than the gap limit
   empty,          ///< no samples yet
+  not_finite,     ///< the query time is NaN or ±inf (floating-point clocks)
 };
 
 template <class T, class Duration>
@@ -41,7 +51,7 @@ struct Lookup {
   LookupStatus status = LookupStatus::empty;
   T value{};  ///< meaningful for exact and interpolated only
   /// Time since the newest sample at or before the query (for too_new: how
-  /// stale the newest sample is).
+  /// stale the newest sample is), saturated at Duration::max().
   Duration age{};
   [[nodiscard]] bool found() const noexcept {
     return status == LookupStatus::exact || status == LookupStatus::interpolated;
@@ -57,23 +67,45 @@ class TimestampBuffer {
   using duration = typename C::duration;
 
   struct Config {
+    // Defaults are rounded up to whole ticks (at least one), so they stay
+    // valid on a clock coarser than a millisecond.
     /// No interpolation across a gap wider than this.
-    duration max_gap = std::chrono::duration_cast<duration>(std::chrono::milliseconds(100));
+    duration max_gap = default_limit<duration>(std::chrono::milliseconds(100));
     /// Late samples up to this much older than the newest are placed in order;
     /// older ones mean the source's clock went backwards.
-    duration reorder_window = std::chrono::duration_cast<duration>(std::chrono::milliseconds(50));
+    duration reorder_window = default_limit<duration>(std::chrono::milliseconds(50));
+    /// A sample stamped further than this after its arrival is refused. At
+    /// most reorder_window: an accepted sample from slightly ahead must not
+    /// make honest samples after it look like a clock jump.
+    duration max_stamp_ahead = default_limit<duration>(std::chrono::milliseconds(10));
   };
 
-  TimestampBuffer() noexcept = default;
-  explicit TimestampBuffer(Config config) noexcept : config_(config) {}
+  /// Checks the config: max_gap positive, 0 ≤ max_stamp_ahead ≤
+  /// reorder_window, each below duration::max() / 4 (`bounded_limit`).
+  [[nodiscard]] static std::expected<TimestampBuffer, InputError> create(const Config& config) noexcept {
+    const auto bad = [](const char* field) { return std::unexpected(InputError{InputErrorCode::out_of_range, field}); };
+    if (!bounded_limit(config.max_gap)) return bad("max_gap");
+    if (!bounded_tolerance(config.reorder_window)) return bad("reorder_window");
+    if (!bounded_tolerance(config.max_stamp_ahead) || !(config.max_stamp_ahead <= config.reorder_window))
+      return bad("max_stamp_ahead");
+    return TimestampBuffer(config);
+  }
 
-  InsertStatus insert(time_point stamp, const T& value) noexcept {
+  /// The default config (valid by construction).
+  TimestampBuffer() noexcept { fill_unused_slots(); }
+
+  /// Inserts the sample stamped `stamp` that arrived at `received_at` (local
+  /// clock, the same clock as the stamps). A rejected sample changes nothing.
+  InsertStatus insert(time_point stamp, const T& value, time_point received_at) noexcept {
     if (!Interpolation<T>::valid(value)) return InsertStatus::rejected_invalid;
+    if (!finite_time(stamp) || !finite_time(received_at)) return InsertStatus::rejected_stamp_not_finite;
+    if (stamp > received_at && !within(received_at, stamp, config_.max_stamp_ahead))
+      return InsertStatus::rejected_stamp_ahead;
     if (size_ == 0 || stamp > newest_stamp()) {
       push_back(stamp, value);
       return InsertStatus::appended;
     }
-    if (newest_stamp() - stamp > config_.reorder_window) return InsertStatus::rejected_clock_jump;
+    if (!within(stamp, newest_stamp(), config_.reorder_window)) return InsertStatus::rejected_clock_jump;
     const std::size_t i = lower_bound(stamp);
     if (i < size_ && this->stamp(i) == stamp) {
       values_[slot(i)] = value;
@@ -92,6 +124,10 @@ class TimestampBuffer {
 
   [[nodiscard]] Lookup<T, duration> lookup(time_point t) const noexcept {
     Lookup<T, duration> out;
+    if (!finite_time(t)) {
+      out.status = LookupStatus::not_finite;
+      return out;
+    }
     if (size_ == 0) return out;
     if (t < oldest_stamp()) {
       out.status = LookupStatus::too_old;
@@ -99,23 +135,28 @@ class TimestampBuffer {
     }
     if (t > newest_stamp()) {
       out.status = LookupStatus::too_new;
-      out.age = t - newest_stamp();
+      out.age = saturating_difference(t, newest_stamp());
       return out;
     }
     const std::size_t i = lower_bound(t);
     const time_point after = stamp(i);
-    if (after == t) {
+    if (after == t || i == 0) {  // i == 0 only when t is the oldest stamp (every stamp is finite)
       out.status = LookupStatus::exact;
       out.value = values_[slot(i)];
       return out;
     }
     const time_point before = stamp(i - 1);
-    out.age = t - before;
-    if (after - before > config_.max_gap) {
+    out.age = saturating_difference(t, before);
+    if (!within(before, after, config_.max_gap)) {
       out.status = LookupStatus::gap_too_large;
       return out;
     }
-    const double s = std::chrono::duration<double>(t - before) / std::chrono::duration<double>(after - before);
+    // before < t < after and the gap fits, so both differences are exact
+    // (saturated only for a max_gap near duration::max()); the clamp keeps
+    // s in [0, 1] whatever the rounding: never an extrapolation.
+    const double s = std::clamp(std::chrono::duration<double>(saturating_difference(t, before)) /
+                                    std::chrono::duration<double>(saturating_difference(after, before)),
+                                0.0, 1.0);
     out.status = LookupStatus::interpolated;
     out.value = Interpolation<T>::interpolate(values_[slot(i - 1)], values_[slot(i)], s);
     return out;
@@ -131,8 +172,20 @@ class TimestampBuffer {
   [[nodiscard]] time_point stamp(std::size_t i) const noexcept { return stamps_[slot(i)]; }
   [[nodiscard]] const T& value(std::size_t i) const noexcept { return values_[slot(i)]; }
   void clear() noexcept { head_ = size_ = 0; }
+  [[nodiscard]] const Config& config() const noexcept { return config_; }
 
  private:
+  explicit TimestampBuffer(const Config& config) noexcept : config_(config) { fill_unused_slots(); }
+
+  /// Gives every slot a defined value (Eigen's default constructors leave
+  /// theirs uninitialised): copying or moving a buffer then never reads
+  /// indeterminate memory, and g++ has nothing to warn about in a consumer.
+  void fill_unused_slots() noexcept {
+    if constexpr (requires { T::Identity(); }) values_.fill(T::Identity());
+    else if constexpr (requires { T::Zero(); }) values_.fill(T::Zero());
+    else values_.fill(T{});
+  }
+
   static constexpr std::size_t wrap(std::size_t i) noexcept {
     if constexpr ((Capacity & (Capacity - 1)) == 0) return i & (Capacity - 1);
     else return i % Capacity;
