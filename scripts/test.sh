@@ -8,8 +8,12 @@ bash scripts/install-deps.sh
 cmake --preset release
 cmake --build --preset release
 ctest --preset release
-# The same tests again under AddressSanitizer and UndefinedBehaviorSanitizer
-# (the packaging and fuzz tests, which build their own trees, run once).
+# The unit tests again under AddressSanitizer and UndefinedBehaviorSanitizer.
+# The preset builds only the test binaries it runs (no examples, benchmarks,
+# packaging or fuzz trees: those ran above), at -O1 -g1 to keep the build
+# short, and with EIGEN_MALLOC_ALREADY_ALIGNED=1: ASan otherwise makes Eigen
+# switch to its hand-made aligned malloc, while KDL, built without ASan,
+# frees Eigen's memory with free() (a bad-free in KDL's LMA solver).
 cmake --preset sanitize
 cmake --build --preset sanitize
 ctest --preset sanitize

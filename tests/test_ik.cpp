@@ -196,7 +196,9 @@ TEST_CASE("An unreachable target yields the nearest pose and says so", "[ik][unr
 
 TEST_CASE("A full-pose target beyond the reach is declared unreachable quickly", "[ik][unreachable]") {
   const auto chain = gen3();
-  duet::LevenbergMarquardt<7> ik(chain);
+  // Untimed: "quickly" is counted in restarts, never in a deadline that a
+  // sanitized build on a loaded machine can miss.
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();
   // The Gen3 with its gripper: about 1.03 m from joint 1 fully stretched up.
   duet::Gen3Data data(chain);
   duet::forward_kinematics(chain, data, Gen3Vector::Zero());
@@ -385,7 +387,7 @@ TEST_CASE("IK never reports success for a seed of many turns: converged means KD
   const auto chain = gen3();
   const KDL::Chain kdl = duet::test::kdl_chain_from_file(duet::test::robot_file("gen3.urdf"), "base_link", "tool_frame");
   KDL::ChainFkSolverPos_recursive kdl_fk(kdl);
-  duet::LevenbergMarquardt<7> ik(chain);
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();
   duet::Gen3Data data(chain);
   int converged = 0, refused = 0;
   for (const double turns : {1e3, 1e5 + 0.3, 9.9e5, -9.9e5, 1.5e6, 1e12, 1e15, -1e15, 1e300}) {
@@ -450,7 +452,7 @@ TEST_CASE("An IK timeout of nanoseconds::max() is no deadline, and a deadline ne
 
 TEST_CASE("IK targets beyond 1e6 m are refused, not solved", "[ik][errors]") {
   const auto chain = gen3();
-  duet::LevenbergMarquardt<7> ik(chain);
+  auto ik = duet::LevenbergMarquardt<7>::create(chain, untimed()).value();  // no deadline to miss when slow
   for (const double x : {9e307, 1.0000001e6, -1e12}) {
     Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
     target.translation() << 0.1, x, 0.2;

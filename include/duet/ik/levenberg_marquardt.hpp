@@ -434,7 +434,13 @@ class LevenbergMarquardt {
         weighted_J_(6, chain.dofs()),
         hessian_(chain.dofs(), chain.dofs()),
         llt_(chain.dofs()),
-        rng_(config.random_seed) {}
+        rng_(config.random_seed) {
+    // Eigen leaves an uncomputed LLT's status indeterminate, and moving the
+    // solver out of create() copies it: factor once so every member holds a value.
+    frozen_.setConstant(false);
+    hessian_.setIdentity();
+    llt_.compute(hessian_);
+  }
 
 
   KinematicsData<N>& current() noexcept { return data_[current_index_]; }
