@@ -120,7 +120,9 @@ TEST_CASE("IK solves and resolved-rate steps allocate nothing after construction
   config.timeout = std::chrono::seconds(10);  // behaviour, not speed: a busy machine must not miss a solve
   config.joint_limit_null_space_gain = 0.5;   // the optional path too
   auto ik = duet::LevenbergMarquardt<7, duet::damping::Adaptive>::create(*chain, config).value();
-  duet::LevenbergMarquardt<7, duet::damping::Sugihara> ik_default(*chain);
+  duet::IkConfig default_untimed;  // the default config but the deadline, for the same reason
+  default_untimed.timeout = std::chrono::seconds(10);
+  auto ik_default = duet::LevenbergMarquardt<7, duet::damping::Sugihara>::create(*chain, default_untimed).value();
   duet::ResolvedRate<7> rrmc(*chain);
   duet::Gen3Data data(*chain);
   std::vector<Eigen::Isometry3d> targets;
