@@ -18,3 +18,6 @@ target_link_libraries(bench_time PRIVATE duet_bench_support)
 
 add_executable(bench_collision bench_collision.cpp)
 target_link_libraries(bench_collision PRIVATE duet_bench_support)
+
+add_executable(bench_controller bench_controller.cpp)
+target_link_libraries(bench_controller PRIVATE duet_bench_support)

@@ -11,6 +11,8 @@ packages=(
   libeigen3-dev liburdfdom-dev
   # tests, the peer to compare with, benchmarks
   catch2 liborocos-kdl-dev libbenchmark-dev
+  # the controller tests' distance oracle (FCL), the lab configuration file (JSON)
+  libfcl-dev nlohmann-json3-dev
   # libFuzzer target: g++ 12 has no libFuzzer and clang 14 cannot compile
   # libstdc++'s <expected>, so the fuzz preset uses clang 19
   clang-19 libclang-rt-19-dev

@@ -37,8 +37,18 @@ duet_add_test(test_kinematics test_kinematics.cpp test_sincos.cpp)
 duet_add_test(test_ik test_ik.cpp test_resolved_rate.cpp)
 duet_add_test(test_time test_timestamp_buffer.cpp)
 duet_add_test(test_safety test_command_validation.cpp test_dead_man.cpp test_rate_limiter.cpp test_stop_profile.cpp)
-duet_add_test(test_collision test_self_collision.cpp)
-duet_add_test(test_control test_teleop_mapping.cpp)
+duet_add_test(test_collision test_self_collision.cpp test_environment.cpp)
+duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp)
+# The controller in closed loop against a kinematic plant; FCL recomputes
+# every distance from the logged joint positions (an oracle apart from duet's
+# own closed forms).
+find_package(fcl REQUIRED)
+duet_add_test(test_controller TIMEOUT 900 test_controller.cpp test_controller_fuzz.cpp)
+target_link_libraries(test_controller PRIVATE fcl)
+# The lab's configuration file (JSON, nlohmann/json from Debian).
+find_package(nlohmann_json 3 REQUIRED)
+duet_add_test(test_config test_config_json.cpp)
+target_link_libraries(test_config PRIVATE nlohmann_json::nlohmann_json)
 duet_add_test(test_spsc test_spsc.cpp)
 find_package(Threads REQUIRED)
 target_link_libraries(test_spsc PRIVATE Threads::Threads)

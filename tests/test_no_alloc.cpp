@@ -330,3 +330,68 @@ TEST_CASE("A self-collision pass and the damper allocate nothing", "[no-alloc][c
   CHECK(colliding > 0);  // the penetration path ran too
   CHECK(rows > 100);
 }
+
+namespace {
+/// The dual-arm controller with every duet penalty and the tool cap on, in
+/// closed loop with a kinematic robot; the operator moves both hands towards
+/// each other and down towards a table, so rows, the guard and the monitor
+/// all work. Returns the allocations of the ticking loop (inputs included).
+template <int N>
+long controller_allocations(int& ticks_with_rows, int& active_ticks) {
+  const auto description = *duet::UrdfDescription::from_file(duet::test::robot_file("dual_arm.urdf"));
+  const auto robot = *duet::load_dual_arm<N>(description, "left_base_link", "left_tool_frame", "right_base_link",
+                                             "right_tool_frame");
+  const auto allowed = *duet::AllowedCollisions::from_srdf(duet::test::robot_file("dual_arm.srdf"));
+  Eigen::Isometry3d table = Eigen::Isometry3d::Identity();
+  table.translation() << 0.75, 0.0, 0.725;
+  const duet::Obstacle obstacles[] = {{"table", table, {duet::ShapeType::box, 0, 0, {0.8, 1.2, 0.05}}}};
+  const auto model = *duet::CollisionModel::build(description, robot, allowed, obstacles);
+  duet::ControllerConfig<> config;
+  config.tool_speed_cap.enabled = true;
+  auto controller = duet::DualArmController<N, std::chrono::steady_clock, duet::JointLimitPenalty<N>,
+                                            duet::SingularityPenalty<N>, duet::CollisionPenalty<N>>::
+      create(robot, model, config, *duet::JointLimitPenalty<N>::create(), *duet::SingularityPenalty<N>::create(robot),
+             *duet::CollisionPenalty<N>::create(model, robot.left.dofs()));
+  REQUIRE(controller);
+  auto out = controller->make_output();
+  typename duet::Chain<N>::JointVector q_left(robot.left.dofs()), q_right(robot.right.dofs());
+  q_left << 0.0, -0.3, 0.0, 1.2, 0.0, 0.6, 0.0;
+  q_right = q_left;
+  duet::OperatorSample sample;
+  const auto t0 = std::chrono::steady_clock::time_point{} + std::chrono::hours(1);
+  ticks_with_rows = active_ticks = 0;
+  return allocations_during([&] {
+    for (int k = 0; k < 4000; ++k) {
+      const auto now = t0 + std::chrono::milliseconds(k);
+      (void)controller->set_robot_state(now, q_left, q_right);
+      if (k % 11 == 0) {
+        const double s = std::clamp((k - 300) / 3000.0, 0.0, 1.0);
+        sample.left.grip = sample.right.grip = k < 100 ? 0.0 : 0.7;
+        sample.left.trigger = sample.right.trigger = s;
+        // Both hands inwards (towards each other) and down (towards the table).
+        sample.left.vr_world_T_hand.translation() << 0.1 * s, -0.4 * s, -0.3 * s;
+        sample.right.vr_world_T_hand.translation() << 0.1 * s, 0.4 * s, -0.3 * s;
+        (void)controller->set_operator(now, now, sample);
+      }
+      (void)controller->tick(now, out);
+      q_left += config.period_s * out.left.qd;
+      q_right += config.period_s * out.right.qd;
+      active_ticks += out.left.state == duet::ArmState::active && out.right.state == duet::ArmState::active;
+      ticks_with_rows += controller->template penalty<2>().last_result().rows > 0;
+    }
+  });
+}
+}  // namespace
+
+TEST_CASE("The dual-arm controller's tick allocates nothing, fixed and dynamic size, every penalty on",
+          "[no-alloc][controller]") {
+  int rows = 0, active = 0;
+  CHECK(controller_allocations<7>(rows, active) == 0);
+  INFO("fixed: ticks with damper rows " << rows << ", both ACTIVE " << active);
+  CHECK(active > 3000);  // following the operator, not stopped
+  // (This scenario keeps every pair beyond di, so the damper's rows are
+  // covered by "A self-collision pass and the damper allocate nothing".)
+  CHECK(controller_allocations<Eigen::Dynamic>(rows, active) == 0);
+  INFO("dynamic: ticks with damper rows " << rows << ", both ACTIVE " << active);
+  CHECK(active > 3000);
+}

@@ -26,6 +26,7 @@
 #include <duet/penalties/self_collision.hpp>
 
 #include "support/closed_form_distance.hpp"
+#include "support/dual_arm_robot.hpp"
 #include "support/paths.hpp"
 #include "support/seed.hpp"
 
@@ -33,12 +34,7 @@ namespace {
 using Vector7 = Eigen::Matrix<double, 7, 1>;
 using Vector14 = Eigen::Matrix<double, 14, 1>;
 
-struct Robot {
-  duet::UrdfDescription description = *duet::UrdfDescription::from_file(duet::test::robot_file("dual_arm.urdf"));
-  duet::DualArmModel<7> arms = *duet::load_dual_arm<7>(description, "left_base_link", "left_tool_frame",
-                                                       "right_base_link", "right_tool_frame");
-  duet::AllowedCollisions allowed = *duet::AllowedCollisions::from_srdf(duet::test::robot_file("dual_arm.srdf"));
-  duet::CollisionModel model = *duet::CollisionModel::build(description, arms, allowed);
+struct Robot : duet::test::DualArmRobot {
   duet::CollisionData data = *duet::CollisionData::create(model, 10.0);
   duet::KinematicsData<7> left{arms.left}, right{arms.right};
 

@@ -43,3 +43,17 @@
 #include <duet/safety/rate_limiter.hpp>
 #include <duet/safety/stop_profile.hpp>
 #include <duet/safety/tool_speed_cap.hpp>
+
+#include <duet/collision/shape_distance.hpp>
+#include <duet/penalties/collision_penalty.hpp>
+#include <duet/penalties/joint_limit_penalty.hpp>
+#include <duet/penalties/singularity_penalty.hpp>
+
+#include <duet/control/braking_guard.hpp>
+#include <duet/control/controller_config.hpp>
+#include <duet/control/dual_arm_controller.hpp>
+#include <duet/control/feedback.hpp>
+#include <duet/control/operator_input.hpp>
+#include <duet/control/output_monitor.hpp>
+#include <duet/control/penalty.hpp>
+#include <duet/control/teleop_mapping.hpp>

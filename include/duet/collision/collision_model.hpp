@@ -8,13 +8,20 @@
 /// distances between capsules are smooth and cheap, and the caps cover the
 /// joints where a cylinder's flat ends would leave gaps. Meshes are refused,
 /// naming the link, because their distances are neither cheap nor smooth.
+///
+/// The environment's obstacles (a table, a wall) are geometries of the
+/// same model, fixed to the root frame like the torso: every moving arm
+/// geometry is paired with each of them, so the distances, the damper's rows
+/// and its ds_min guarantee cover them unchanged.
 
 #include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <expected>
+#include <limits>
 #include <set>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
@@ -50,7 +57,7 @@ struct CollisionShape {
 enum class Carrier { root, left, right };
 
 struct CollisionGeometry {
-  std::string link;                 ///< the URDF link it belongs to
+  std::string link;                 ///< the URDF link it belongs to (an obstacle's name for an obstacle)
   Carrier carrier = Carrier::root;
   /// For an arm: the index into that chain's `bodies()`; its moving joint is
   /// `bodies()[body].joint` (−1 for the arm's fixed base).
@@ -60,6 +67,44 @@ struct CollisionGeometry {
   /// or the root frame for geometry fixed to the root.
   Eigen::Isometry3d link_T_shape = Eigen::Isometry3d::Identity();
   CollisionShape shape;
+  bool obstacle = false;  ///< a configured obstacle of the environment, not part of the robot
+};
+
+/// A fixed obstacle of the environment, given in the robot's root frame.
+/// `CollisionModel::build` validates it (a typed error naming it).
+struct Obstacle {
+  std::string name;                                               ///< unique; not a URDF link name
+  Eigen::Isometry3d root_T_shape = Eigen::Isometry3d::Identity();  ///< the shape's pose in the robot's root frame
+  CollisionShape shape;  ///< sphere, capsule or box (a mesh cannot be expressed: ShapeType has none)
+
+  /// The half-space below the plane {x : n·x = offset}, with n the unit
+  /// vector along `normal` (root frame; any length, normalised here) and
+  /// `offset` the plane's signed distance from the root origin along n [m].
+  /// Modelled as a box of 2·half_extent × 2·half_extent × thickness [m]
+  /// whose top face (its local +z side, z along n) lies on the plane,
+  /// centred under the foot of the root origin on the plane (offset·n).
+  /// Distances to it are exact for any point above the face's extent; a
+  /// point more than `thickness` below the plane is outside the box.
+  ///
+  /// A zero or non-finite normal or a non-finite offset gives an obstacle
+  /// with a NaN pose, and half_extent or thickness ≤ 0 or non-finite a box
+  /// with that size: `build` refuses either with a typed error naming it.
+  static Obstacle plane(std::string name, const Eigen::Vector3d& normal, double offset, double half_extent = 10.0,
+                        double thickness = 1.0) {
+    Obstacle out;
+    out.name = std::move(name);
+    out.shape.type = ShapeType::box;
+    out.shape.box_size = Eigen::Vector3d(2.0 * half_extent, 2.0 * half_extent, thickness);
+    const double length = normal.allFinite() ? normal.stableNorm() : 0.0;  // stable: no underflow for tiny normals
+    if (!(length > 0.0) || !std::isfinite(length) || !std::isfinite(offset)) {
+      out.root_T_shape.matrix().setConstant(std::numeric_limits<double>::quiet_NaN());
+      return out;
+    }
+    const Eigen::Vector3d n = normal / length;
+    out.root_T_shape.linear() = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), n).toRotationMatrix();
+    out.root_T_shape.translation() = (offset - thickness / 2.0) * n;  // NaN for a NaN thickness: refused anyway
+    return out;
+  }
 };
 
 struct CollisionPair {
@@ -109,16 +154,30 @@ class AllowedCollisions {
 };
 
 /// The geometries of a dual-arm robot and the pairs to check: each arm
-/// against the other and against the root's obstacles (torso, base), and
-/// each arm against its own links two or more joints away. Not checked:
-/// pairs that cannot move relative to each other, links one joint apart
-/// (they touch at the joint by design), and the allowed list.
+/// against the other and against the root's geometry (torso, base, the
+/// environment's obstacles), and each arm against its own links two or more
+/// joints away. Not checked: pairs that cannot move relative to each other
+/// (so no obstacle against the torso or another obstacle), links one joint
+/// apart (they touch at the joint by design), and the allowed list.
 class CollisionModel {
  public:
+  /// One geometry per URDF `<collision>` (links in name order), then one
+  /// per obstacle (in the given order, on `Carrier::root` with
+  /// `obstacle = true`, `link` = its name, `link_T_shape` = its pose). The
+  /// pairs among the robot's geometries come first, exactly as without
+  /// obstacles; then, per obstacle, its pairs with the robot's geometries.
+  /// The allowed list applies to obstacles by name (a base link against
+  /// the table, say). A bad obstacle is `invalid_geometry` with the element
+  /// "obstacle '<name>'": an empty, duplicate or URDF link name, a
+  /// non-finite pose or one whose linear part is not a rotation
+  /// (max |RᵀR − I| > 1e-9, det ≤ 0, or a last row other than 0 0 0 1),
+  /// a size that is not positive and finite (sphere and capsule radius,
+  /// capsule length, box edges), or a shape type that is none of the three.
   template <int N>
   static std::expected<CollisionModel, ModelError> build(const UrdfDescription& description,
                                                          const DualArmModel<N>& robot,
-                                                         const AllowedCollisions& allowed = {}) {
+                                                         const AllowedCollisions& allowed = {},
+                                                         std::span<const Obstacle> obstacles = {}) {
     CollisionModel model;
     const urdf::ModelInterface& urdf = description.urdf();
     std::vector<std::string> names = description.link_names();
@@ -172,9 +231,28 @@ class CollisionModel {
         model.geometries_.push_back(std::move(g));
       }
     }
+    const std::size_t robot_geometries = model.geometries_.size();
+    for (std::size_t k = 0; k < obstacles.size(); ++k) {
+      const Obstacle& obstacle = obstacles[k];
+      if (auto bad = check_obstacle(obstacle, k, names, obstacles.first(k)); !bad.empty())
+        return std::unexpected(
+            ModelError{ModelErrorCode::invalid_geometry, "", "obstacle '" + obstacle.name + "'", std::move(bad)});
+      CollisionGeometry g;
+      g.link = obstacle.name;
+      g.carrier = Carrier::root;
+      g.link_T_shape = obstacle.root_T_shape;
+      g.shape = obstacle.shape;
+      g.obstacle = true;
+      model.geometries_.push_back(std::move(g));
+    }
+    model.obstacles_ = obstacles.size();
     model.id_ = detail::next_collision_model_id();
-    for (std::size_t a = 0; a < model.geometries_.size(); ++a)
-      for (std::size_t b = a + 1; b < model.geometries_.size(); ++b)
+    for (std::size_t a = 0; a < robot_geometries; ++a)
+      for (std::size_t b = a + 1; b < robot_geometries; ++b)
+        if (model.worth_checking(model.geometries_[a], model.geometries_[b], allowed))
+          model.pairs_.push_back({static_cast<int>(a), static_cast<int>(b)});
+    for (std::size_t b = robot_geometries; b < model.geometries_.size(); ++b)
+      for (std::size_t a = 0; a < b; ++a)
         if (model.worth_checking(model.geometries_[a], model.geometries_[b], allowed))
           model.pairs_.push_back({static_cast<int>(a), static_cast<int>(b)});
     return model;
@@ -185,6 +263,13 @@ class CollisionModel {
   /// model it was built for (see `CollisionData::built_for`).
   [[nodiscard]] std::uint64_t id() const noexcept { return id_; }
   [[nodiscard]] const std::vector<CollisionPair>& pairs() const noexcept { return pairs_; }
+  /// True if either side of the pair is an obstacle of the environment.
+  [[nodiscard]] bool is_environment_pair(const CollisionPair& pair) const noexcept {
+    return geometries_[static_cast<std::size_t>(pair.a)].obstacle ||
+           geometries_[static_cast<std::size_t>(pair.b)].obstacle;
+  }
+  /// The obstacles given to `build`: the last geometries.
+  [[nodiscard]] std::size_t obstacle_count() const noexcept { return obstacles_; }
   /// "left_forearm_link ↔ right_bracelet_link", for logs.
   [[nodiscard]] std::string describe(const CollisionPair& pair) const {
     return geometries_[static_cast<std::size_t>(pair.a)].link + " <-> " +
@@ -223,6 +308,40 @@ class CollisionModel {
     return true;
   }
 
+  /// What is wrong with obstacle k (empty if nothing): `links` are the
+  /// URDF's link names, sorted; `before` the obstacles ahead of it.
+  static std::string check_obstacle(const Obstacle& obstacle, std::size_t k, const std::vector<std::string>& links,
+                                    std::span<const Obstacle> before) {
+    if (obstacle.name.empty()) return "obstacle " + std::to_string(k) + " has an empty name";
+    for (const Obstacle& other : before)
+      if (other.name == obstacle.name) return "the name is not unique (an obstacle before it has it too)";
+    if (std::binary_search(links.begin(), links.end(), obstacle.name))
+      return "the name is a link of the URDF: obstacles need names of their own";
+    const Eigen::Matrix4d& T = obstacle.root_T_shape.matrix();
+    if (!T.allFinite()) return "the pose must be finite (from Obstacle::plane: a zero or non-finite normal or offset)";
+    const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
+    if (!((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() <= 1e-9) || !(R.determinant() > 0.0))
+      return "the pose's linear part must be a rotation (orthonormal, determinant +1)";
+    if (T.row(3) != Eigen::RowVector4d(0, 0, 0, 1)) return "the pose's last row must be 0 0 0 1";
+    const CollisionShape& s = obstacle.shape;
+    const auto positive = [](double x) { return x > 0.0 && std::isfinite(x); };
+    switch (s.type) {
+      case ShapeType::sphere:
+        if (!positive(s.radius)) return "the sphere's radius must be positive and finite";
+        return {};
+      case ShapeType::capsule:
+        if (!positive(s.radius) || !positive(s.length))
+          return "the capsule's radius and length must be positive and finite";
+        return {};
+      case ShapeType::box:
+        if (!positive(s.box_size.x()) || !positive(s.box_size.y()) || !positive(s.box_size.z()))
+          return "the box's edge lengths must be positive and finite (from Obstacle::plane: half_extent and "
+                 "thickness)";
+        return {};
+    }
+    return "the shape must be a sphere, a capsule or a box";
+  }
+
   static bool worth_checking(const CollisionGeometry& a, const CollisionGeometry& b,
                              const AllowedCollisions& allowed) {
     if (a.link == b.link || allowed.allowed(a.link, b.link)) return false;
@@ -236,6 +355,7 @@ class CollisionModel {
 
   std::vector<CollisionGeometry> geometries_;
   std::vector<CollisionPair> pairs_;
+  std::size_t obstacles_ = 0;
   std::uint64_t id_ = 0;
 };
 

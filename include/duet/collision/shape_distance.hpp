@@ -117,6 +117,21 @@ inline bool segment_meets_box(const Eigen::Vector3d& p0, const Eigen::Vector3d& 
 /// all in the box frame. Returns false when they meet (x = y, a common point).
 inline bool closest_segment_box(const Eigen::Vector3d& p0, const Eigen::Vector3d& p1, const Eigen::Vector3d& half,
                                 Eigen::Vector3d& x, Eigen::Vector3d& y) noexcept {
+  // Both ends beyond one face and over it (a link above the table): the
+  // whole segment is over that face, its distance to the face's plane is
+  // linear along it, so the nearer end is the answer.
+  for (int k = 0; k < 3; ++k) {
+    const int i = (k + 1) % 3, j = (k + 2) % 3;
+    const bool over = std::abs(p0[i]) <= half[i] && std::abs(p0[j]) <= half[j] && std::abs(p1[i]) <= half[i] &&
+                      std::abs(p1[j]) <= half[j];
+    const bool beyond = (p0[k] > half[k] && p1[k] > half[k]) || (p0[k] < -half[k] && p1[k] < -half[k]);
+    if (!over || !beyond) continue;
+    const bool first = std::abs(p0[k]) <= std::abs(p1[k]);
+    x = first ? p0 : p1;
+    y = x;
+    y[k] = x[k] > 0.0 ? half[k] : -half[k];
+    return true;
+  }
   if (segment_meets_box(p0, p1, half, x)) {
     y = x;
     return false;

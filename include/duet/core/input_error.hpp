@@ -30,12 +30,20 @@ struct InputError {
   InputErrorCode code;
   const char* argument;  ///< which input, e.g. "base_T_target", "q"
   int index = -1;        ///< the offending entry, where one is to blame
+  /// The part of a composed config it belongs to ("limiter" in
+  /// "limiter.jerk: out of range"), or null.
+  const char* part = nullptr;
 
   /// "q[3]: not finite" (allocates: for logs and tools, not for the tick).
   [[nodiscard]] std::string what() const {
     // Appends only: g++ 12 warns (-Wrestrict, a false positive) on the
     // operator+ chain, and consumers build with -Werror.
-    std::string out(argument);
+    std::string out;
+    if (part != nullptr) {
+      out += part;
+      out += '.';
+    }
+    out += argument;
     if (index >= 0) {
       out += '[';
       out += std::to_string(index);

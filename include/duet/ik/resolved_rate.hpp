@@ -164,8 +164,20 @@ class ResolvedRate {
   template <class Derived>
   std::expected<void, InputError> step(const Eigen::MatrixBase<Derived>& q, const Eigen::Isometry3d& base_T_target,
                                        ResolvedRateResult<N>& out) noexcept {
+    return step(q, base_T_target, Vector6d::Zero(), out);
+  }
+
+  /// The step towards a moving target: `base_twist_target` [m/s; rad/s],
+  /// base frame, is the target's own velocity, added to the proportional
+  /// twist before the caps (feed-forward), so that a target moving at v is
+  /// followed without the v / gain lag. Not finite: an input error.
+  template <class Derived>
+  std::expected<void, InputError> step(const Eigen::MatrixBase<Derived>& q, const Eigen::Isometry3d& base_T_target,
+                                       const Vector6d& base_twist_target, ResolvedRateResult<N>& out) noexcept {
     if (auto ok = validate_joint_positions(q, chain_->dofs(), "q"); !ok) return std::unexpected(ok.error());
     if (auto ok = validate_bounded_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
+    if (!base_twist_target.allFinite())
+      return std::unexpected(InputError{InputErrorCode::not_finite, "base_twist_target"});
     const int n = chain_->dofs();
     out.limited_by = StepLimit::none;
     out.limiting_joint = -1;
@@ -174,8 +186,10 @@ class ResolvedRate {
 
     // Commanded twist: proportional to the error, each half capped.
     out.pose_error = pose_error(data_.base_T_tool, base_T_target);
-    out.twist_commanded.template head<3>() = config_.linear_gain * out.pose_error.template head<3>();
-    out.twist_commanded.template tail<3>() = config_.angular_gain * out.pose_error.template tail<3>();
+    out.twist_commanded.template head<3>() =
+        config_.linear_gain * out.pose_error.template head<3>() + base_twist_target.template head<3>();
+    out.twist_commanded.template tail<3>() =
+        config_.angular_gain * out.pose_error.template tail<3>() + base_twist_target.template tail<3>();
     // Both halves are capped: no short-circuit.
     const bool linear_capped = cap(out.twist_commanded.template head<3>(), config_.max_linear_speed);
     const bool angular_capped = cap(out.twist_commanded.template tail<3>(), config_.max_angular_speed);
