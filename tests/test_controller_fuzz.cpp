@@ -7,11 +7,14 @@
 // a one-tick delay. Every tick the oracle checks the command by finite
 // differences against the URDF's limits, the plant's positions against the
 // position limits, and every pair of the collision model (closed forms,
-// culled by a sound bounding-sphere bound) against ds_min. ZERO violations.
+// culled by a sound bounding-sphere bound) against ds_min, and with the tool
+// speed cap on, each tool's own motion tick to tick against the cap. ZERO
+// violations.
 //
 // DUET_FUZZ_EPISODES sets the episode count (default 10 000; the sanitizer
-// stage uses 300); DUET_TEST_SEED the seed; DUET_FUZZ_EPISODE=i replays one
-// episode alone, verbosely; DUET_FUZZ_THREADS the worker threads (default
+// stage uses 150); DUET_TEST_SEED the seed; DUET_FUZZ_EPISODE=i replays one
+// episode alone, verbosely (DUET_FUZZ_EVERY=k prints every k-th tick of it,
+// default 20); DUET_FUZZ_THREADS the worker threads (default
 // up to 2: the episodes are independent, the result is the same);
 // DUET_FUZZ_TOOL_CAP the percentage of episodes with the tool speed cap on
 // (default 30).
@@ -299,6 +302,7 @@ struct Totals {
   long close_calls = 0;  // episodes in which a pair came within 3 cm
   long tool_cap_exceeded = 0;      // tool-cap episodes in which a tool went faster than the cap
   double fastest_tool_capped = 0;  // the fastest tool [m/s] (finite differences) in those episodes
+  std::vector<long> tool_cap_exceeding;  // the first few of those episodes, to replay
   double controller_s = 0;  // the controller's own compute time (its compute_time)
   long faults[static_cast<int>(FaultKind::count)] = {};
   long modes[static_cast<int>(Mode::count)] = {};
@@ -322,6 +326,9 @@ struct Totals {
     close_calls += o.close_calls;
     tool_cap_exceeded += o.tool_cap_exceeded;
     fastest_tool_capped = std::max(fastest_tool_capped, o.fastest_tool_capped);
+    tool_cap_exceeding.insert(tool_cap_exceeding.end(), o.tool_cap_exceeding.begin(), o.tool_cap_exceeding.end());
+    std::sort(tool_cap_exceeding.begin(), tool_cap_exceeding.end());
+    if (tool_cap_exceeding.size() > 12) tool_cap_exceeding.resize(12);
     controller_s += o.controller_s;
     for (int f = 0; f < static_cast<int>(FaultKind::count); ++f) faults[f] += o.faults[f];
     for (int m = 0; m < static_cast<int>(Mode::count); ++m) modes[m] += o.modes[m];
@@ -454,7 +461,13 @@ void run_episode(std::uint64_t seed, long index, Totals& totals, bool verbose) {
       for (int arm = 0; arm < 2; ++arm) {
         // The tool's speed from its own motion, tick to tick (a chord of the arc).
         const Eigen::Vector3d p = oracle.placement().root_T_tool(arm, loop.q_at_tick[arm]).translation();
-        if (k > 0) fastest_tool = std::max(fastest_tool, (p - tool_before[arm]).norm() / kDt);
+        const double speed = (p - tool_before[arm]).norm() / kDt;
+        if (k > 0) fastest_tool = std::max(fastest_tool, speed);
+        if (verbose && k > 0 && speed > config.tool_speed_cap.max_linear_speed)
+          std::printf("  t %.3f tool %d at %.4f m/s: %s %s status %s guard %d\n", t, arm, speed,
+                      duet::to_string((arm == 0 ? loop.out.left : loop.out.right).state).data(),
+                      duet::to_string((arm == 0 ? loop.out.left : loop.out.right).feedback.cause).data(),
+                      duet::to_string(status).data(), loop.out.guard_pair);
         tool_before[arm] = p;
       }
     totals.controller_s += std::chrono::duration<double>(loop.out.compute_time).count();
@@ -471,7 +484,7 @@ void run_episode(std::uint64_t seed, long index, Totals& totals, bool verbose) {
                   loop.out.monitor.value, loop.out.monitor.limit, format(loop.out.left.qd).c_str(),
                   format(loop.out.right.qd).c_str());
     }
-    if (verbose && k % 20 == 0)
+    if (verbose && k % env_long("DUET_FUZZ_EVERY", 20) == 0)
       std::printf("  t %.3f  L %-9s %-14s %.2f  R %-9s %-14s %.2f  status %s guard %d\n", t,
                   duet::to_string(loop.out.left.state).data(), duet::to_string(loop.out.left.feedback.cause).data(),
                   loop.out.left.feedback.intensity, duet::to_string(loop.out.right.state).data(),
@@ -493,7 +506,9 @@ void run_episode(std::uint64_t seed, long index, Totals& totals, bool verbose) {
   totals.tool_cap_episodes += config.tool_speed_cap.enabled;
   if (config.tool_speed_cap.enabled) {
     totals.fastest_tool_capped = std::max(totals.fastest_tool_capped, fastest_tool);
-    totals.tool_cap_exceeded += fastest_tool > config.tool_speed_cap.max_linear_speed * (1.0 + 1e-6);
+    const bool exceeded = fastest_tool > config.tool_speed_cap.max_linear_speed * (1.0 + 1e-6);
+    totals.tool_cap_exceeded += exceeded;
+    if (exceeded && totals.tool_cap_exceeding.size() < 12) totals.tool_cap_exceeding.push_back(index);
   }
   if (oracle.violations() > 0) {
     ++totals.violating_episodes;
@@ -561,6 +576,9 @@ TEST_CASE("Fuzz: random operators with injected faults in closed loop: zero limi
   std::printf("fuzz: tool cap episodes in which a tool went faster than the cap (finite differences): %ld; "
               "fastest %.4f m/s\n",
               totals.tool_cap_exceeded, totals.fastest_tool_capped);
+  for (const long episode : totals.tool_cap_exceeding)
+    std::printf("fuzz: tool over the cap (replay: DUET_TEST_SEED=%llu DUET_FUZZ_EPISODE=%ld)\n",
+                static_cast<unsigned long long>(seed), episode);
   std::printf("fuzz: ticks with an arm ACTIVE %ld, in SAFE-STOP %ld, guard braking %ld, monitor stops %ld, "
               "invalid time %ld\n",
               totals.active_ticks, totals.safe_stop_ticks, totals.guard_ticks, totals.monitor_stops,
@@ -579,6 +597,9 @@ TEST_CASE("Fuzz: random operators with injected faults in closed loop: zero limi
   CHECK(totals.episodes == episodes);
   CHECK(totals.invalid_time == 0);
   CHECK(totals.violations == 0);
+  // With the cap on, no tool goes faster than the cap, stops included (its
+  // own motion tick to tick: a chord, never longer than the arc).
+  CHECK(totals.tool_cap_exceeded == 0);
   // The fuzzer exercises what it claims: arms enabled, close calls, stops.
   CHECK(totals.active_ticks > totals.ticks / 4);
   if (episodes >= 100) {

@@ -67,35 +67,6 @@ Robot& robot() {
   return r;
 }
 
-/// The exact surface distance between two placed shapes, from the oracle
-/// (≤ 0 when they touch or overlap).
-double exact_shape_distance(const duet::CollisionShape& a, const Eigen::Isometry3d& Ta, const duet::CollisionShape& b,
-                            const Eigen::Isometry3d& Tb) {
-  using duet::ShapeType;
-  if (static_cast<int>(b.type) < static_cast<int>(a.type)) return exact_shape_distance(b, Tb, a, Ta);
-  const auto end = [](const duet::CollisionShape& s, const Eigen::Isometry3d& T, double sign) {
-    return Eigen::Vector3d(T * Eigen::Vector3d(0, 0, sign * s.length / 2));
-  };
-  const Eigen::Vector3d ca = Ta.translation(), cb = Tb.translation();
-  switch (a.type) {
-    case ShapeType::sphere:
-      switch (b.type) {
-        case ShapeType::sphere: return (ca - cb).norm() - a.radius - b.radius;
-        case ShapeType::capsule:
-          return duet::test::point_segment_distance(ca, end(b, Tb, -1), end(b, Tb, 1)) - a.radius - b.radius;
-        case ShapeType::box: return duet::test::point_box_distance(ca, Tb, b.box_size / 2) - a.radius;
-      }
-      break;
-    case ShapeType::capsule:
-      if (b.type == ShapeType::capsule)
-        return duet::test::segment_segment_distance(end(a, Ta, -1), end(a, Ta, 1), end(b, Tb, -1), end(b, Tb, 1)) -
-               a.radius - b.radius;
-      return duet::test::segment_box_distance(end(a, Ta, -1), end(a, Ta, 1), Tb, b.box_size / 2) - a.radius;
-    case ShapeType::box: return duet::test::box_box_distance(Ta, a.box_size / 2, Tb, b.box_size / 2);
-  }
-  return 0.0;
-}
-
 /// Both arms reaching forward, tools in front of the torso: the start of
 /// every drive towards each other.
 void arms_forward(Vector7& ql, Vector7& qr) {
@@ -186,7 +157,7 @@ TEST_CASE("Exact distances: every shape pair agrees with a converged reference a
                                  : Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
     Ta.translation() = 0.4 * Eigen::Vector3d(u(rng), u(rng), u(rng));
     Tb.translation() = 0.4 * Eigen::Vector3d(u(rng), u(rng), u(rng));
-    const double expected = exact_shape_distance(a, Ta, b, Tb);
+    const double expected = duet::test::shape_distance_closed_form(a, Ta, b, Tb);
     for (const bool swapped : {false, true}) {
       const duet::ShapeDistance d = swapped ? duet::shape_distance(b, Tb, a, Ta) : duet::shape_distance(a, Ta, b, Tb);
       CAPTURE(seed, trial, swapped, static_cast<int>(ta), static_cast<int>(tb), expected, d.distance);
@@ -537,7 +508,7 @@ double exact_distance(const Robot& r, std::size_t p) {
   const auto& gb = r.model.geometries()[static_cast<std::size_t>(pair.b)];
   const auto& Ta = r.data.root_T_shape[static_cast<std::size_t>(pair.a)];
   const auto& Tb = r.data.root_T_shape[static_cast<std::size_t>(pair.b)];
-  return exact_shape_distance(ga.shape, Ta, gb.shape, Tb);
+  return duet::test::shape_distance_closed_form(ga.shape, Ta, gb.shape, Tb);
 }
 }  // namespace
 

@@ -14,6 +14,8 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include <duet/collision/collision_model.hpp>  // the shapes' description only
+
 namespace duet::test {
 
 /// Shortest distance between segments [p0, p1] and [q0, q1]: minimise
@@ -100,6 +102,34 @@ inline double box_box_distance(const Eigen::Isometry3d& root_T_a, const Eigen::V
   return minimise_convex(
       [&](double x) { return minimise_convex([&](double y) { return inner(x, y); }, -half_a.y(), half_a.y(), 60); },
       -half_a.x(), half_a.x(), 60);
+}
+
+/// The surface distance between two placed shapes (≤ 0 when they touch or
+/// overlap), from the forms above: a capsule is its segment grown by its
+/// radius, a sphere its centre grown by its radius.
+inline double shape_distance_closed_form(const CollisionShape& a, const Eigen::Isometry3d& Ta,
+                                         const CollisionShape& b, const Eigen::Isometry3d& Tb) {
+  if (static_cast<int>(b.type) < static_cast<int>(a.type)) return shape_distance_closed_form(b, Tb, a, Ta);
+  const auto end = [](const CollisionShape& s, const Eigen::Isometry3d& T, double sign) {
+    return Eigen::Vector3d(T * Eigen::Vector3d(0, 0, sign * s.length / 2));
+  };
+  const Eigen::Vector3d ca = Ta.translation(), cb = Tb.translation();
+  switch (a.type) {
+    case ShapeType::sphere:
+      switch (b.type) {
+        case ShapeType::sphere: return (ca - cb).norm() - a.radius - b.radius;
+        case ShapeType::capsule: return point_segment_distance(ca, end(b, Tb, -1), end(b, Tb, 1)) - a.radius - b.radius;
+        case ShapeType::box: return point_box_distance(ca, Tb, b.box_size / 2) - a.radius;
+      }
+      break;
+    case ShapeType::capsule:
+      if (b.type == ShapeType::capsule)
+        return segment_segment_distance(end(a, Ta, -1), end(a, Ta, 1), end(b, Tb, -1), end(b, Tb, 1)) - a.radius -
+               b.radius;
+      return segment_box_distance(end(a, Ta, -1), end(a, Ta, 1), Tb, b.box_size / 2) - a.radius;
+    case ShapeType::box: return box_box_distance(Ta, a.box_size / 2, Tb, b.box_size / 2);
+  }
+  return 0.0;
 }
 
 }  // namespace duet::test

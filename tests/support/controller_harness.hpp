@@ -316,7 +316,7 @@ class DistanceOracle {
       fcl::distance(&oa, &ob, request, result);
       return result.min_distance;
     }
-    return closed_form(sa, T[a], sb, T[b]);
+    return shape_distance_closed_form(sa, T[a], sb, T[b]);
   }
 
   /// A cheap lower bound on pair p's distance: every point of a round shape
@@ -332,32 +332,6 @@ class DistanceOracle {
     if (box(b) && !box(a))
       return point_box_distance(T[a].translation(), T[b], model_->geometries()[b].shape.box_size / 2) - bound_[a];
     return (T[a].translation() - T[b].translation()).norm() - bound_[a] - bound_[b];
-  }
-
-  /// The exact surface distance between two placed shapes, from geometry.
-  static double closed_form(const CollisionShape& a, const Eigen::Isometry3d& Ta, const CollisionShape& b,
-                            const Eigen::Isometry3d& Tb) {
-    if (static_cast<int>(b.type) < static_cast<int>(a.type)) return closed_form(b, Tb, a, Ta);
-    const auto end = [](const CollisionShape& s, const Eigen::Isometry3d& T, double sign) {
-      return Eigen::Vector3d(T * Eigen::Vector3d(0, 0, sign * s.length / 2));
-    };
-    const Eigen::Vector3d ca = Ta.translation(), cb = Tb.translation();
-    switch (a.type) {
-      case ShapeType::sphere:
-        switch (b.type) {
-          case ShapeType::sphere: return (ca - cb).norm() - a.radius - b.radius;
-          case ShapeType::capsule: return point_segment_distance(ca, end(b, Tb, -1), end(b, Tb, 1)) - a.radius - b.radius;
-          case ShapeType::box: return point_box_distance(ca, Tb, b.box_size / 2) - a.radius;
-        }
-        break;
-      case ShapeType::capsule:
-        if (b.type == ShapeType::capsule)
-          return segment_segment_distance(end(a, Ta, -1), end(a, Ta, 1), end(b, Tb, -1), end(b, Tb, 1)) - a.radius -
-                 b.radius;
-        return segment_box_distance(end(a, Ta, -1), end(a, Ta, 1), Tb, b.box_size / 2) - a.radius;
-      case ShapeType::box: return box_box_distance(Ta, a.box_size / 2, Tb, b.box_size / 2);
-    }
-    return 0.0;
   }
 
   [[nodiscard]] const CollisionModel& model() const { return *model_; }

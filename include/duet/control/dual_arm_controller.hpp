@@ -637,6 +637,7 @@ class DualArmController {
         monitor_(std::move(monitor)),
         collision_data_(std::move(data)),
         kin_{KinematicsData<N>(robot.left), KinematicsData<N>(robot.right)},
+        probe_kin_{KinematicsData<N>(robot.left), KinematicsData<N>(robot.right)},
         penalties_(std::move(penalties)...),
         probe_(limiters_[0]) {
     zero_ = JointVector::Zero(dofs_);
@@ -826,16 +827,16 @@ class DualArmController {
   template <class V>
   bool within_tool_cap(int arm, const V& qd) noexcept {
     const auto& J = kin_[arm].base_J_tool;
-    // 1 % inside: the probe holds J, but J turns a little while the arm
-    // brakes (the stop travels some millimetres).
+    // 1 % inside: J is taken anew every other tick of the probed stop, and
+    // held in between (a tick or two of the tool turning).
     constexpr double inside = 0.99;
     const double linear_cap = inside * config_.tool_speed_cap.max_linear_speed;
     const double angular_cap = inside * config_.tool_speed_cap.max_angular_speed;
-    const auto within = [&](const auto& v) {
-      return (J.template topRows<3>() * v).norm() <= linear_cap &&
-             (J.template bottomRows<3>() * v).norm() <= angular_cap;
+    const auto within = [&](const auto& jacobian, const auto& v) {
+      return (jacobian.template topRows<3>() * v).norm() <= linear_cap &&
+             (jacobian.template bottomRows<3>() * v).norm() <= angular_cap;
     };
-    if (!within(qd)) return false;
+    if (!within(J, qd)) return false;
     // Cheap first: no joint gets faster than |v| + a²/2J on the brake, so
     // if even the sum of the columns at those speeds keeps the caps, so does
     // every tick of it.
@@ -848,11 +849,16 @@ class DualArmController {
       angular_bound += J.col(i).template tail<3>().norm() * top;
     }
     if (linear_bound <= linear_cap && angular_bound <= angular_cap) return true;
-    // Else brake a copy to rest (J held: the stop travels a few mrad).
+    // Else brake a copy to rest, with J where the stop has got to: held, it
+    // misses a fast wrist turning the tool while the arm stops (the fuzzer
+    // found stops 8 % over the cap that a held J had passed).
     probe_ = l;
+    KinematicsData<N>& along = probe_kin_[arm];
+    const Chain<N>& chain = robot_arm(arm);
     for (int k = 0; k < 1000 && !(probe_.velocity().isZero(0.0) && probe_.acceleration().isZero(0.0)); ++k) {
+      if (k % 2 == 1) compute_tool_jacobian(chain, along, probe_.position());
       (void)probe_.brake(settle_);
-      if (!within(settle_)) return false;
+      if (!within(k == 0 ? J : along.base_J_tool, settle_)) return false;
     }
     return true;
   }
@@ -887,6 +893,7 @@ class DualArmController {
   OutputMonitor<N> monitor_;
   CollisionData collision_data_;
   KinematicsData<N> kin_[2];
+  KinematicsData<N> probe_kin_[2];  ///< scratch: the tool Jacobian along the probed stop (tool cap)
   std::tuple<Penalties...> penalties_;
   JointVector q_measured_[2];
   JointVector zero_;  ///< at dynamic size a temporary Zero() would allocate in the tick
