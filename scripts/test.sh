@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
-# The whole test suite from a fresh clone: installs what is missing,
-# configures, builds and runs every CTest test of the release preset, then
-# the unit tests again under the sanitizers.
+# The whole test suite from a fresh clone: installs what is missing, then
+# runs each test once, in the build it needs. Each stage builds only what it
+# runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install-deps.sh
+# Release (g++, -O2): the examples and benchmarks, and the tests that need an
+# optimised build: the closed-loop controller tests and its 10^4-episode
+# fuzzer, the allocation counter, kinematics against KDL, collision, the
+# reference Gen3, the packaging tests and the loader's libFuzzer run.
 cmake --preset release
-cmake --build --preset release
-ctest --preset release
-# The unit tests again under AddressSanitizer and UndefinedBehaviorSanitizer.
-# The preset builds only the test binaries it runs (no examples, benchmarks,
-# packaging or fuzz trees: those ran above), at -O1 -g1 to keep the build
-# short, and with EIGEN_MALLOC_ALREADY_ALIGNED=1: ASan otherwise makes Eigen
-# switch to its hand-made aligned malloc, while KDL, built without ASan,
-# frees Eigen's memory with free() (a bad-free in KDL's LMA solver).
+cmake --build --preset release-ci
+ctest --preset release-ci
+# The unit tests of input, state and the controller under AddressSanitizer
+# and UndefinedBehaviorSanitizer (clang 19): the model, IK, time, safety,
+# control and configuration tests run here only, and the controller's tick
+# (kinematics, resolved-rate step, damper, distances) with its fuzzer. At
+# -O1 -g1 to keep the build short, and with EIGEN_MALLOC_ALREADY_ALIGNED=1:
+# ASan otherwise makes Eigen switch to its hand-made aligned malloc, while
+# KDL, built without ASan, frees Eigen's memory with free() (a bad-free in
+# KDL's LMA solver).
 cmake --preset sanitize
 cmake --build --preset sanitize
 ctest --preset sanitize

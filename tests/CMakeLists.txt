@@ -38,7 +38,7 @@ duet_add_test(test_ik test_ik.cpp test_resolved_rate.cpp)
 duet_add_test(test_time test_timestamp_buffer.cpp)
 duet_add_test(test_safety test_command_validation.cpp test_dead_man.cpp test_rate_limiter.cpp test_stop_profile.cpp)
 duet_add_test(test_collision test_self_collision.cpp test_environment.cpp)
-duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp)
+duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp test_stop_tool_speed.cpp)
 # The controller in closed loop against a kinematic plant; FCL recomputes
 # every distance from the logged joint positions (an oracle apart from duet's
 # own closed forms).

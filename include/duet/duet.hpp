@@ -50,6 +50,7 @@
 #include <duet/penalties/singularity_penalty.hpp>
 
 #include <duet/control/braking_guard.hpp>
+#include <duet/control/stop_tool_speed.hpp>
 #include <duet/control/controller_config.hpp>
 #include <duet/control/dual_arm_controller.hpp>
 #include <duet/control/feedback.hpp>

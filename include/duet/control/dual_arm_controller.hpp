@@ -21,9 +21,11 @@
 ///  7. tool speed cap (when on), `margin` below the cap.
 ///  8. limiter per arm: velocity, acceleration, jerk, braking before
 ///     position limits; arms not ACTIVE brake here (the controlled stop).
-///     With the tool cap on, a limited command whose twist is still above
-///     the cap (the limiter's lag) is limited again towards half the
-///     target, then zero, else the arm brakes.
+///     With the tool cap on, a command passes only if its twist and every
+///     tick of the brake from the state it leaves keep the cap (a bound on
+///     the whole stop, else the stop simulated with J along it): so every
+///     later stop from an accepted state keeps it too. Else the limiter
+///     tries half the target, then zero, else the arm brakes.
 ///  9. braking guard: the state the limiter leaves must still be able to stop
 ///     short of ds_min for every pair (see braking_guard.hpp); else that arm
 ///     brakes. This is what makes the collision guarantee hold for the command
@@ -37,6 +39,7 @@
 /// A stage that fails (NaN, a collision, a penalty asking to stop) starts
 /// SAFE-STOP: the arms brake along the limiter, never jump to zero.
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -56,6 +59,7 @@
 #include <duet/control/operator_input.hpp>
 #include <duet/control/output_monitor.hpp>
 #include <duet/control/penalty.hpp>
+#include <duet/control/stop_tool_speed.hpp>
 #include <duet/control/teleop_mapping.hpp>
 #include <duet/ik/resolved_rate.hpp>
 #include <duet/kinematics/forward_kinematics.hpp>
@@ -644,6 +648,7 @@ class DualArmController {
     settle_ = zero_;
     for (int arm = 0; arm < 2; ++arm) {
       q_measured_[arm] = JointVector::Zero(dofs_);
+      reach_from_[arm] = reach_from_joints(robot_arm(arm));
       rr_result_[arm].qd = JointVector::Zero(dofs_);
       base_T_target_[arm].setIdentity();
       target_twist_[arm].setZero();
@@ -827,8 +832,8 @@ class DualArmController {
   template <class V>
   bool within_tool_cap(int arm, const V& qd) noexcept {
     const auto& J = kin_[arm].base_J_tool;
-    // 1 % inside: J is taken anew every other tick of the probed stop, and
-    // held in between (a tick or two of the tool turning).
+    // 1 % inside: the first tick of the probed stop still takes J at the
+    // tick's start, a tick before where the monitor will take it.
     constexpr double inside = 0.99;
     const double linear_cap = inside * config_.tool_speed_cap.max_linear_speed;
     const double angular_cap = inside * config_.tool_speed_cap.max_angular_speed;
@@ -837,30 +842,23 @@ class DualArmController {
              (jacobian.template bottomRows<3>() * v).norm() <= angular_cap;
     };
     if (!within(J, qd)) return false;
-    // Cheap first: no joint gets faster than |v| + a²/2J on the brake, so
-    // if even the sum of the columns at those speeds keeps the caps, so does
-    // every tick of it.
-    const RateLimiter<N>& l = limiters_[arm];
-    double linear_bound = 0.0, angular_bound = 0.0;
-    for (int i = 0; i < dofs_; ++i) {
-      const double a = l.acceleration()[i];
-      const double top = std::abs(l.velocity()[i]) + a * a / (2.0 * l.limits().jerk_max[i]);
-      linear_bound += J.col(i).template head<3>().norm() * top;
-      angular_bound += J.col(i).template tail<3>().norm() * top;
-    }
-    if (linear_bound <= linear_cap && angular_bound <= angular_cap) return true;
-    // Else brake a copy to rest, with J where the stop has got to: held, it
-    // misses a fast wrist turning the tool while the arm stops (the fuzzer
-    // found stops 8 % over the cap that a held J had passed).
-    probe_ = l;
-    KinematicsData<N>& along = probe_kin_[arm];
+    // Cheap first: a bound on the tool's speed over the whole stop.
     const Chain<N>& chain = robot_arm(arm);
-    for (int k = 0; k < 1000 && !(probe_.velocity().isZero(0.0) && probe_.acceleration().isZero(0.0)); ++k) {
-      if (k % 2 == 1) compute_tool_jacobian(chain, along, probe_.position());
+    const ToolSpeedBound bound = stop_tool_speed_bound(chain, reach_from_[arm], J, limiters_[arm], config_.period_s);
+    if (bound.linear <= linear_cap && bound.angular <= angular_cap) return true;
+    // Else brake a copy to rest, with J where the stop has got to: held at
+    // the start, it misses a fast wrist turning the tool while the arm stops
+    // (the fuzzer found stops 8 % over the cap that a held J had passed). A
+    // stop that has not ended after a second is not one to trust.
+    probe_ = limiters_[arm];
+    KinematicsData<N>& along = probe_kin_[arm];
+    for (int k = 0; k < 1000; ++k) {
+      if (probe_.velocity().isZero(0.0) && probe_.acceleration().isZero(0.0)) return true;
+      if (k > 0) compute_tool_jacobian(chain, along, probe_.position());
       (void)probe_.brake(settle_);
       if (!within(k == 0 ? J : along.base_J_tool, settle_)) return false;
     }
-    return true;
+    return false;
   }
 
   void update_gripper(int arm, double trigger) noexcept {
@@ -894,6 +892,7 @@ class DualArmController {
   CollisionData collision_data_;
   KinematicsData<N> kin_[2];
   KinematicsData<N> probe_kin_[2];  ///< scratch: the tool Jacobian along the probed stop (tool cap)
+  JointVector reach_from_[2];  ///< per joint, a bound [m] on its origin's distance to the tool at any q
   std::tuple<Penalties...> penalties_;
   JointVector q_measured_[2];
   JointVector zero_;  ///< at dynamic size a temporary Zero() would allocate in the tick
