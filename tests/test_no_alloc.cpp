@@ -336,8 +336,11 @@ namespace {
 /// closed loop with a kinematic robot; the operator moves both hands towards
 /// each other and down towards a table, so rows, the guard and the monitor
 /// all work. Returns the allocations of the ticking loop (inputs included).
+/// The tool cap is `max_tool_speed` [m/s]: near it, the cap's look-ahead
+/// simulates the stop instead of bounding it (counted once, with a probe
+/// counter since removed: about twice a tick at 0.25 m/s and at 0.05 m/s).
 template <int N>
-long controller_allocations(int& ticks_with_rows, int& active_ticks) {
+long controller_allocations(int& ticks_with_rows, int& active_ticks, double max_tool_speed) {
   const auto description = *duet::UrdfDescription::from_file(duet::test::robot_file("dual_arm.urdf"));
   const auto robot = *duet::load_dual_arm<N>(description, "left_base_link", "left_tool_frame", "right_base_link",
                                              "right_tool_frame");
@@ -348,6 +351,7 @@ long controller_allocations(int& ticks_with_rows, int& active_ticks) {
   const auto model = *duet::CollisionModel::build(description, robot, allowed, obstacles);
   duet::ControllerConfig<> config;
   config.tool_speed_cap.enabled = true;
+  config.tool_speed_cap.max_linear_speed = max_tool_speed;
   auto controller = duet::DualArmController<N, std::chrono::steady_clock, duet::JointLimitPenalty<N>,
                                             duet::SingularityPenalty<N>, duet::CollisionPenalty<N>>::
       create(robot, model, config, *duet::JointLimitPenalty<N>::create(), *duet::SingularityPenalty<N>::create(robot),
@@ -386,12 +390,15 @@ long controller_allocations(int& ticks_with_rows, int& active_ticks) {
 TEST_CASE("The dual-arm controller's tick allocates nothing, fixed and dynamic size, every penalty on",
           "[no-alloc][controller]") {
   int rows = 0, active = 0;
-  CHECK(controller_allocations<7>(rows, active) == 0);
-  INFO("fixed: ticks with damper rows " << rows << ", both ACTIVE " << active);
-  CHECK(active > 3000);  // following the operator, not stopped
-  // (This scenario keeps every pair beyond di, so the damper's rows are
-  // covered by "A self-collision pass and the damper allocate nothing".)
-  CHECK(controller_allocations<Eigen::Dynamic>(rows, active) == 0);
-  INFO("dynamic: ticks with damper rows " << rows << ", both ACTIVE " << active);
-  CHECK(active > 3000);
+  for (const double cap : {0.25, 0.05}) {
+    INFO("tool cap " << cap << " m/s");
+    CHECK(controller_allocations<7>(rows, active, cap) == 0);
+    INFO("fixed: ticks with damper rows " << rows << ", both ACTIVE " << active);
+    CHECK(active > 3000);  // following the operator, not stopped
+    // (This scenario keeps every pair beyond di, so the damper's rows are
+    // covered by "A self-collision pass and the damper allocate nothing".)
+    CHECK(controller_allocations<Eigen::Dynamic>(rows, active, cap) == 0);
+    INFO("dynamic: ticks with damper rows " << rows << ", both ACTIVE " << active);
+    CHECK(active > 3000);
+  }
 }
