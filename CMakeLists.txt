@@ -45,6 +45,9 @@ if(DUET_INSTALL)
           DESTINATION "${DUET_CMAKE_DIR}")
 endif()
 
+if(DUET_BUILD_EXAMPLES OR DUET_BUILD_TESTS)
+  include(cmake/duet_bullet.cmake)  # the simulator of the examples and their tests
+endif()
 if(DUET_BUILD_EXAMPLES)
   add_subdirectory(examples)
 endif()

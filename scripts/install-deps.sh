@@ -13,6 +13,8 @@ packages=(
   catch2 liborocos-kdl-dev libbenchmark-dev
   # the controller tests' distance oracle (FCL), the lab configuration file (JSON)
   libfcl-dev nlohmann-json3-dev
+  # the teleop app: the Bullet simulator, its command line, its plots
+  libbullet-dev libcli11-dev gnuplot-nox
   # libFuzzer target: g++ 12 has no libFuzzer and clang 14 cannot compile
   # libstdc++'s <expected>, so the fuzz preset uses clang 19
   clang-19 libclang-rt-19-dev

@@ -5,10 +5,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install-deps.sh
-# Release (g++, -O2): the examples and benchmarks, and the tests that need an
-# optimised build: the closed-loop controller tests and its 10^4-episode
-# fuzzer, the allocation counter, kinematics against KDL, collision, the
-# reference Gen3, the packaging tests and the loader's libFuzzer run.
+# Release (g++, -O2): the examples, the benchmarks with a JSON test, and the
+# tests that need an optimised build: the closed-loop controller tests and
+# its 10^4-episode fuzzer, the allocation counter, kinematics against KDL,
+# collision, the reference Gen3, the packaging tests, the loader's libFuzzer
+# run, the simulator, the task scenes, and duet-teleop episodes judged by
+# the run-folder checker. (bench_ik, bench_collision and bench_controller
+# are built by `cmake --build --preset release`, not here: CI runs none.)
 cmake --preset release
 cmake --build --preset release-ci
 ctest --preset release-ci

@@ -90,3 +90,39 @@ if(DUET_CLANG_FOR_FUZZING)
 else()
   message(WARNING "clang++-19 not found: the fuzz test is not registered (scripts/install-deps.sh installs it)")
 endif()
+
+# The teleop app's parts (examples/teleop, examples/sim): the operator
+# sources, the run folder's checker, and with Bullet the simulator, the task
+# scenes and whole episodes of the app.
+set(DUET_EXAMPLES_DIR "${PROJECT_SOURCE_DIR}/examples")
+duet_add_test(test_operator_source test_operator_source.cpp)
+target_include_directories(test_operator_source PRIVATE ${DUET_EXAMPLES_DIR})
+# The checker is written apart from the controller: it reads only the run
+# folder (examples/teleop/RUN_FOLDER.md) and includes nothing of duet.
+add_executable(duet-check-run teleop/check_run.cpp)
+target_include_directories(duet-check-run PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(duet-check-run PRIVATE nlohmann_json::nlohmann_json)
+duet_add_test(test_check_run TIMEOUT 120 teleop/test_check_run.cpp)
+target_include_directories(test_check_run PRIVATE ${DUET_EXAMPLES_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(test_check_run PRIVATE nlohmann_json::nlohmann_json)
+target_compile_definitions(test_check_run PRIVATE DUET_CHECK_RUN_EXE="$<TARGET_FILE:duet-check-run>"
+                           DUET_SCRIPTS_DIR="${PROJECT_SOURCE_DIR}/scripts")
+add_dependencies(test_check_run duet-check-run)
+if(DUET_HAVE_BULLET)
+  duet_add_test(test_bullet_robot TIMEOUT 600 test_bullet_robot.cpp)
+  target_include_directories(test_bullet_robot PRIVATE ${DUET_EXAMPLES_DIR})
+  target_link_libraries(test_bullet_robot PRIVATE duet::bullet)
+  duet_add_test(test_task_scene TIMEOUT 600 test_task_scene.cpp)
+  target_include_directories(test_task_scene PRIVATE ${DUET_EXAMPLES_DIR})
+  target_link_libraries(test_task_scene PRIVATE duet::bullet)
+endif()
+# Whole episodes of the app, judged by the checker (test_teleop_run.cmake).
+if(TARGET duet-teleop)
+  foreach(mode tasks adversarial faults)
+    add_test(NAME teleop_${mode}
+             COMMAND ${CMAKE_COMMAND} -DAPP=$<TARGET_FILE:duet-teleop> -DCHECK=$<TARGET_FILE:duet-check-run>
+                     -DWORK=${CMAKE_CURRENT_BINARY_DIR}/teleop_${mode} -DMODE=${mode}
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/test_teleop_run.cmake)
+    set_tests_properties(teleop_${mode} PROPERTIES TIMEOUT 1200)
+  endforeach()
+endif()

@@ -342,6 +342,7 @@ TEST_CASE("Config file: the example loads with the numbers written in it, and na
   CHECK(c.fsm.heartbeat_timeout == std::chrono::milliseconds(100));
   CHECK(c.fsm.max_robot_state_age == std::chrono::milliseconds(50));
   CHECK(c.fsm.reset_required_after_safe_stop == false);
+  CHECK(c.fsm.engage_hold == std::chrono::milliseconds(100));
   CHECK(c.dead_man == duet::DeadManMode::per_arm);
   CHECK(c.enabling_device.panic_engage == 0.95);
   CHECK(c.validation.max_linear_speed == 4.5);

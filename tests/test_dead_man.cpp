@@ -351,6 +351,7 @@ TEST_CASE("Dead-man FSM: seeded random event sequences agree with an independent
         case W::device_released: expect(model.position == EnablePosition::released, "why_not_enabled: device_released"); break;
         case W::device_panic: expect(model.position == EnablePosition::panic, "why_not_enabled: device_panic"); break;
         case W::not_rearmed: expect(!(model.armed()), "why_not_enabled: not_rearmed"); break;
+        case W::engaging: expect(false, "why_not_enabled: engaging, with no engage_hold configured"); break;
         case W::no_heartbeat: expect(!model.ever_heartbeat, "why_not_enabled: no_heartbeat"); break;
         case W::heartbeat_stale: expect(!(hb), "why_not_enabled: heartbeat_stale"); break;
         case W::no_robot_state: expect(!model.ever_robot_state, "why_not_enabled: no_robot_state"); break;
@@ -842,4 +843,87 @@ TEST_CASE("Dead-man FSM: the default config is valid on a coarse clock", "[safet
   duet::DeadManFsm<SecondsClock> fine;
   CHECK(fine.config().heartbeat_timeout == std::chrono::duration<double>(0.1));
   CHECK(duet::DeadManFsm<SecondsClock>::create(fine.config()).has_value());
+}
+
+// A chattering enabling device (a loose contact, a flaky radio link) must
+// not re-enable the arm at every closure: with `engage_hold`, ACTIVE needs
+// the grip in the middle position without a break for that long. Oracle:
+// the requirement itself — ACTIVE first at the first update at or after
+// t_squeeze + hold, never while the squeezes are shorter than the hold.
+TEST_CASE("Dead-man: engage_hold — a chattering grip never enables, a steady one after exactly the hold",
+          "[safety][dead-man]") {
+  Fsm::Config config;
+  config.engage_hold = 100ms;
+  auto fsm = Fsm::create(config).value();
+  Clock::set(Clock::time_point{});
+  auto t = Clock::now();
+  const auto live = [&](Clock::time_point now) {  // heartbeat and robot state every tick
+    (void)fsm.heartbeat(now);
+    fsm.robot_state_received(now);
+  };
+  fsm.enable_device(EnablePosition::released);
+  live(t);
+  (void)fsm.update(t, true);
+  // 20 Hz chatter: 25 ms squeezed, 25 ms released, for 2 s (1 ms ticks).
+  for (int k = 1; k <= 2000; ++k) {
+    t += 1ms;
+    fsm.enable_device((k / 25) % 2 == 0 ? EnablePosition::released : EnablePosition::middle);
+    live(t);
+    (void)fsm.update(t, true);
+    REQUIRE(fsm.state() == ArmState::idle);
+  }
+  // A release, then a steady squeeze from t_squeeze: IDLE for 99 ms, ACTIVE at 100 ms.
+  fsm.enable_device(EnablePosition::released);
+  t += 1ms;
+  live(t);
+  (void)fsm.update(t, true);
+  t += 1ms;
+  const auto t_squeeze = t;
+  fsm.enable_device(EnablePosition::middle);
+  for (;; t += 1ms) {
+    live(t);
+    (void)fsm.update(t, true);
+    if (t - t_squeeze < 100ms) {
+      REQUIRE(fsm.state() == ArmState::idle);
+    } else {
+      CHECK(fsm.state() == ArmState::active);
+      CHECK(t - t_squeeze == 100ms);
+      break;
+    }
+  }
+  // A release and a squeeze between two updates restart the hold.
+  fsm.enable_device(EnablePosition::released);
+  t += 1ms;
+  live(t);
+  (void)fsm.update(t, true);
+  CHECK(fsm.state() == ArmState::idle);
+  fsm.enable_device(EnablePosition::middle);
+  for (int k = 0; k < 50; ++k) {
+    t += 1ms;
+    live(t);
+    (void)fsm.update(t, true);
+  }
+  fsm.enable_device(EnablePosition::released);
+  fsm.enable_device(EnablePosition::middle);  // a 0 ms release, seen by no update
+  for (int k = 0; k < 99; ++k) {
+    t += 1ms;
+    live(t);
+    (void)fsm.update(t, true);
+    REQUIRE(fsm.state() == ArmState::idle);
+  }
+  // The default (0) enables at once, as before.
+  auto plain = Fsm::create(Fsm::Config{}).value();
+  plain.enable_device(EnablePosition::released);
+  (void)plain.heartbeat(t);
+  plain.robot_state_received(t);
+  (void)plain.update(t, true);
+  plain.enable_device(EnablePosition::middle);
+  (void)plain.update(t, true);
+  CHECK(plain.state() == ArmState::active);
+  // A negative hold is refused, naming the field.
+  Fsm::Config bad;
+  bad.engage_hold = -1ms;
+  const auto refused = Fsm::create(bad);
+  REQUIRE_FALSE(refused);
+  CHECK(std::string(refused.error().argument) == "engage_hold");
 }

@@ -53,6 +53,7 @@
 #include <duet/control/stop_tool_speed.hpp>
 #include <duet/control/controller_config.hpp>
 #include <duet/control/dual_arm_controller.hpp>
+#include <duet/driver/robot_driver.hpp>
 #include <duet/control/feedback.hpp>
 #include <duet/control/operator_input.hpp>
 #include <duet/control/output_monitor.hpp>

@@ -19,7 +19,7 @@
 ///       "feed_forward_window_ms": 20,
 ///       "dead_man": "per_arm" | "shared",
 ///       "fsm": {"heartbeat_timeout_ms", "max_robot_state_age_ms", "max_stamp_ahead_ms",
-///               "max_heartbeat_delay_ms", "reset_required_after_safe_stop"},
+///               "max_heartbeat_delay_ms", "reset_required_after_safe_stop", "engage_hold_ms"},
 ///       "enabling_device": {"middle_engage", "middle_release", "panic_engage", "panic_release"},
 ///       "validation": {"max_linear_speed", "max_angular_speed", "max_gap_ms",
 ///                      "max_stamp_ahead_ms", "max_stamp_delay_ms"},
@@ -490,12 +490,13 @@ void read_controller(Reader& r, const Json& root, ControllerConfig<C>& c) {
 
   if (const Json* s = r.section(root, "", "fsm",
                                 {"heartbeat_timeout_ms", "max_robot_state_age_ms", "max_stamp_ahead_ms",
-                                 "max_heartbeat_delay_ms", "reset_required_after_safe_stop"})) {
+                                 "max_heartbeat_delay_ms", "reset_required_after_safe_stop", "engage_hold_ms"})) {
     r.milliseconds(*s, "/fsm", "heartbeat_timeout_ms", c.fsm.heartbeat_timeout);
     r.milliseconds(*s, "/fsm", "max_robot_state_age_ms", c.fsm.max_robot_state_age);
     r.milliseconds(*s, "/fsm", "max_stamp_ahead_ms", c.fsm.max_stamp_ahead);
     r.milliseconds(*s, "/fsm", "max_heartbeat_delay_ms", c.fsm.max_heartbeat_delay);
     r.boolean(*s, "/fsm", "reset_required_after_safe_stop", c.fsm.reset_required_after_safe_stop);
+    r.milliseconds(*s, "/fsm", "engage_hold_ms", c.fsm.engage_hold);
   }
   if (const Json* s = r.section(root, "", "enabling_device",
                                 {"middle_engage", "middle_release", "panic_engage", "panic_release"})) {
@@ -585,7 +586,7 @@ void validate_controller(Reader& r, const ControllerConfig<C>& c) {
   r.require(c.feed_forward_window == decltype(c.feed_forward_window)::zero() || bounded_limit(c.feed_forward_window),
             "/feed_forward_window_ms", "out of range (0 for none, or positive)");
   r.component(DeadManFsm<C>::create(c.fsm), "/fsm",
-              {"heartbeat_timeout", "max_robot_state_age", "max_stamp_ahead", "max_heartbeat_delay"});
+              {"heartbeat_timeout", "max_robot_state_age", "max_stamp_ahead", "max_heartbeat_delay", "engage_hold"});
   r.component(EnablingDevice::create(c.enabling_device), "/enabling_device");
   r.component(PoseCommandValidator<C>::create(c.validation), "/validation",
               {"max_gap", "max_stamp_ahead", "max_stamp_delay"});

@@ -385,20 +385,30 @@ class DualArmController {
     lap(Stage::inputs);
 
     // 3–4. Targets, kinematics and distances at the commanded positions.
+    // The buffer does not change during a tick: each read time is looked up
+    // once, for both arms and for the gripper.
+    using Read = decltype(buffer_.lookup(now));
+    std::optional<Read> read_now, read_before;
+    const auto sample_now = [&]() -> const Read& {
+      if (!read_now) read_now.emplace(buffer_.lookup(now - config_.operator_delay));
+      return *read_now;
+    };
     bool have_target[2] = {false, false};
     for (int arm = 0; arm < 2; ++arm) {
       const Chain<N>& chain = arm == 0 ? robot_->left : robot_->right;
       compute_tool_jacobian(chain, kin_[arm], limiters_[arm].position());
       update_link_frames(chain, kin_[arm]);
       if (!active[arm]) continue;
-      const auto sample = buffer_.lookup(now - config_.operator_delay);
+      const Read& sample = sample_now();
       const HandInput& hand = arm == 0 ? sample.value.left : sample.value.right;
       if (sample.found() && hand.tracked) {
         base_T_target_[arm] = base_T_target(arm, hand);
         have_target[arm] = true;
         target_twist_[arm].setZero();
         if (config_.feed_forward_window > duration::zero()) {
-          const auto before = buffer_.lookup(now - config_.operator_delay - config_.feed_forward_window);
+          if (!read_before)
+            read_before.emplace(buffer_.lookup(now - config_.operator_delay - config_.feed_forward_window));
+          const Read& before = *read_before;
           const HandInput& earlier = arm == 0 ? before.value.left : before.value.right;
           if (before.found() && earlier.tracked)
             target_twist_[arm] = pose_error(base_T_target(arm, earlier), base_T_target_[arm]) /
@@ -597,7 +607,7 @@ class DualArmController {
       o.feedback.intensity = cause[arm] == FeedbackCause::stopped ? (is_active ? 1.0 : 0.0)
                                                                   : damping_intensity(arm, o.qd);
       if (is_active && status != TickStatus::monitor_stop) {
-        const auto sample = buffer_.lookup(now - config_.operator_delay);
+        const Read& sample = sample_now();
         if (sample.found()) update_gripper(arm, arm == 0 ? sample.value.left.trigger : sample.value.right.trigger);
       }
       o.gripper.closing = gripper_[arm];
@@ -852,11 +862,25 @@ class DualArmController {
     // stop that has not ended after a second is not one to trust.
     probe_ = limiters_[arm];
     KinematicsData<N>& along = probe_kin_[arm];
+    // Once the bound above holds from a state of the probe (with J one
+    // period before it, as it asks), every later tick of this brake keeps
+    // the cap, as it would have from the tick's own state: the rest of the
+    // stop is only braked to see that it ends within the second.
+    bool bounded = false;
     for (int k = 0; k < 1000; ++k) {
       if (probe_.velocity().isZero(0.0) && probe_.acceleration().isZero(0.0)) return true;
+      if (bounded) {
+        (void)probe_.brake(settle_);
+        continue;
+      }
       if (k > 0) compute_tool_jacobian(chain, along, probe_.position());
       (void)probe_.brake(settle_);
       if (!within(k == 0 ? J : along.base_J_tool, settle_)) return false;
+      if (k > 0) {  // at k = 0, J is two periods behind the probe: not the bound's case
+        const ToolSpeedBound rest = stop_tool_speed_bound(chain, reach_from_[arm], along.base_J_tool, probe_,
+                                                          config_.period_s);
+        bounded = rest.linear <= linear_cap && rest.angular <= angular_cap;
+      }
     }
     return false;
   }

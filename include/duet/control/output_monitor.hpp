@@ -29,6 +29,7 @@
 /// - distance: at q_next, every pair of the collision model, no culling,
 ///   has the exact shape distance ≥ minimum_distance − abs.
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstddef>
@@ -299,11 +300,11 @@ class OutputMonitor {
     const auto& pairs = model_.pairs();
     for (std::size_t p = 0; p < pairs.size(); ++p) {
       const auto ga = static_cast<std::size_t>(pairs[p].a), gb = static_cast<std::size_t>(pairs[p].b);
-      // Bounding spheres first: the centres' distance minus both radii never
-      // exceeds the true distance, so a pair clear by it is clear (NaN falls
-      // through to the exact distance).
-      const double apart = (root_T_shape_[ga].translation() - root_T_shape_[gb].translation()).norm() -
-                           bounding_radius(geometries[ga].shape) - bounding_radius(geometries[gb].shape);
+      // A cheap bound first (bounding spheres, and a box against the other
+      // shape's centre): it never exceeds the true distance, so a pair clear
+      // by it is clear (NaN falls through to the exact distance).
+      const double apart = clearance_lower_bound(geometries[ga].shape, root_T_shape_[ga], geometries[gb].shape,
+                                                 root_T_shape_[gb]);
       if (apart >= config_.minimum_distance) continue;
       const double d =
           shape_distance(geometries[ga].shape, root_T_shape_[ga], geometries[gb].shape, root_T_shape_[gb]).distance;
@@ -445,6 +446,25 @@ class OutputMonitor {
       case ShapeType::box: return shape.box_size.norm() / 2.0;
     }
     return std::numeric_limits<double>::infinity();
+  }
+
+  /// A lower bound on the distance between two placed shapes [m]: their
+  /// bounding spheres' gap, and for a box the distance from the other
+  /// shape's centre to the box minus that shape's bounding radius (every
+  /// point of it lies within that radius of its centre, and the distance to
+  /// a convex set changes no faster than the point moves), less 1e-12 m for
+  /// the rounding of that sum. A NaN stays NaN: the exact distance decides.
+  static double clearance_lower_bound(const CollisionShape& a, const Eigen::Isometry3d& Ta, const CollisionShape& b,
+                                      const Eigen::Isometry3d& Tb) noexcept {
+    const double ra = bounding_radius(a), rb = bounding_radius(b);
+    double bound = (Ta.translation() - Tb.translation()).norm() - ra - rb;
+    const auto centre_to_box = [](const CollisionShape& box, const Eigen::Isometry3d& T, const Eigen::Vector3d& p) {
+      const Eigen::Vector3d local = T.linear().transpose() * (p - T.translation());
+      return (local.cwiseAbs() - box.box_size / 2.0).cwiseMax(0.0).norm();
+    };
+    if (a.type == ShapeType::box) bound = std::max(bound, centre_to_box(a, Ta, Tb.translation()) - rb - 1e-12);
+    if (b.type == ShapeType::box) bound = std::max(bound, centre_to_box(b, Tb, Ta.translation()) - ra - 1e-12);
+    return bound;
   }
 
   static MonitorReport report(MonitorViolation violation, int arm, int index, double value, double limit) noexcept {

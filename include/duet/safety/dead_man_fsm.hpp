@@ -76,6 +76,7 @@ enum class NotEnabledReason {
   device_released,        ///< the device is released (or panic-pressed, below)
   device_panic,
   not_rearmed,            ///< middle, but no full release since the last enable / stop / panic / fault
+  engaging,               ///< middle, but for less than engage_hold
   no_heartbeat,           ///< no accepted heartbeat yet
   heartbeat_stale,        ///< the last accepted heartbeat was received too long ago
   no_robot_state,         ///< no robot state yet (never start from zero angles)
@@ -125,6 +126,7 @@ constexpr std::string_view to_string(NotEnabledReason r) noexcept {
     case NotEnabledReason::device_released: return "device released";
     case NotEnabledReason::device_panic: return "device in panic";
     case NotEnabledReason::not_rearmed: return "device not re-armed by a full release";
+    case NotEnabledReason::engaging: return "device held in the middle for less than engage_hold";
     case NotEnabledReason::no_heartbeat: return "no heartbeat";
     case NotEnabledReason::heartbeat_stale: return "heartbeat stale";
     case NotEnabledReason::no_robot_state: return "no robot state";
@@ -172,6 +174,10 @@ class DeadManFsm {
     duration max_heartbeat_delay = default_limit<duration>(std::chrono::milliseconds(100));
     /// Leaving SAFE-STOP also needs an explicit reset().
     bool reset_required_after_safe_stop = false;
+    /// ACTIVE needs the device in the middle position without a break for
+    /// this long, so a chattering contact or link does not re-enable the
+    /// arm at every closure. Zero: at once.
+    duration engage_hold = duration::zero();
   };
 
   /// Checks the config: heartbeat_timeout, max_robot_state_age and
@@ -186,6 +192,7 @@ class DeadManFsm {
       return bad("max_stamp_ahead");
     if (!bounded_limit(config.max_heartbeat_delay) || !(config.max_heartbeat_delay <= config.heartbeat_timeout))
       return bad("max_heartbeat_delay");
+    if (!bounded_tolerance(config.engage_hold)) return bad("engage_hold");
     return DeadManFsm(config);
   }
 
@@ -266,6 +273,10 @@ class DeadManFsm {
     // Any loss of the enabling conditions de-arms (unless released right
     // now), in every state: a condition coming back is no operator action.
     if (conditions_lost(now) && device_ != EnablePosition::released) armed_ = false;
+    // Since when the device has been in the middle without a break: a
+    // release (or panic, or fault) seen since the last update restarts it.
+    if (device_ != EnablePosition::middle) middle_since_.reset();
+    else if (!middle_since_ || released_seen_ || panic_seen_ || device_fault_seen_) middle_since_ = now;
     const std::optional<Transition<C>> out = step(now, at_standstill);
     if (state_ == ArmState::idle) why_not_ = idle_block(now);
     else if (state_ == ArmState::active) why_not_ = NotEnabledReason::none;
@@ -347,6 +358,9 @@ class DeadManFsm {
     if (!robot_state_at_) return NotEnabledReason::no_robot_state;
     if (!robot_state_fresh(now)) return NotEnabledReason::robot_state_stale;
     if (!armed_) return NotEnabledReason::not_rearmed;
+    if (config_.engage_hold > duration::zero() &&
+        !(middle_since_ && saturating_difference(now, *middle_since_) >= config_.engage_hold))
+      return NotEnabledReason::engaging;
     return NotEnabledReason::none;
   }
 
@@ -375,6 +389,7 @@ class DeadManFsm {
   EnablePosition device_ = EnablePosition::released;
   NotEnabledReason why_not_ = NotEnabledReason::not_updated;
   bool armed_ = false;  // the device must be seen released before the first enable, too
+  std::optional<time_point> middle_since_;  // the device in the middle without a break since
   bool link_up_ = false;
   bool fault_latched_ = false;
   bool reset_requested_ = false;

@@ -1,0 +1,197 @@
+// duet-teleop: both arms teleoperated in the Bullet simulator through duet's
+// controller, the six bimanual tasks of the reference study, and a report.
+//
+//   duet-teleop                       # the six tasks, scripted operator, headless
+//   duet-teleop --task cubes --reps 5 --seed 7
+//   duet-teleop --source adversarial --fault nan_pose@8+0.5 --fault heartbeat_loss@12+0.3
+//   duet-teleop --source replay --replay session.txt
+//
+// Prints a table beside the study's Table 4, the controller's tick timings
+// and every safety event, and writes a run folder (examples/teleop/RUN_FOLDER.md).
+#include <algorithm>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "teleop/episode.hpp"
+
+namespace {
+
+using duet::sim::Task;
+using namespace duet::teleop;
+
+// The reference study's Table 4 (17 participants): success [%],
+// self-collisions and environment collisions, in the order of `all_tasks`.
+struct StudyRow {
+  double success_percent;
+  int self_collisions, env_collisions;
+};
+constexpr StudyRow study_table4[] = {{76.47, 1, 2}, {76.47, 1, 0}, {94.11, 0, 0},
+                                     {88.24, 1, 1}, {82.35, 1, 0}, {100.0, 0, 0}};
+
+struct TaskTotals {
+  int runs = 0, successes = 0, self_collisions = 0, env_collisions = 0, timeouts = 0;
+  double completion_sum_s = 0.0;
+};
+
+std::string clock_text(double seconds) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%d:%02d", static_cast<int>(seconds) / 60, static_cast<int>(seconds) % 60);
+  return text;
+}
+
+std::string default_run_folder() {
+  const std::time_t now = std::time(nullptr);
+  char stamp[32];
+  std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::localtime(&now));
+  return std::string("runs/") + stamp;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"duet-teleop: dual-arm VR teleoperation in the Bullet simulator, through duet's controller"};
+  std::string config_file = DUET_TELEOP_DEFAULT_CONFIG;
+  std::string task_name = "all", source = "scripted", driver = "sim", replay_file, record_file;
+  std::string out_dir = default_run_folder();
+  std::string seed_text = "1";
+  int reps = 1;
+  bool realtime = false, quiet = false, no_plots = false;
+  double duration_s = 0.0;
+  std::vector<std::string> fault_texts;
+  app.add_option("--config", config_file, "the lab configuration (JSON)")->check(CLI::ExistingFile);
+  app.add_option("--task", task_name, "all, or a comma-separated list of: pencil cubes handover cloth write erase");
+  app.add_option("--source", source, "the operator: scripted, adversarial or replay")
+      ->check(CLI::IsMember({"scripted", "adversarial", "replay"}));
+  app.add_option("--replay", replay_file, "the replay file of --source replay (examples/teleop/REPLAY_FORMAT.md)");
+  app.add_option("--record", record_file, "record the operator stream of each episode to this file prefix");
+  app.add_option("--driver", driver, "sim (Bullet) or kinematic (the emulated Gen3, no contacts)")
+      ->check(CLI::IsMember({"sim", "kinematic"}));
+  app.add_option("--seed", seed_text, "the first seed (0 … 2^53); repetition r uses seed + r");
+  app.add_option("--reps", reps, "repetitions per task")->check(CLI::Range(1, 1000));
+  app.add_flag("--realtime", realtime, "pace the simulation at wall-clock speed (default: as fast as possible)");
+  app.add_option("--fault", fault_texts,
+                 "inject a fault: KIND@START+DURATION (seconds of the episode), KIND one of heartbeat_loss, "
+                 "nan_pose, pose_jump, dead_man_chatter, link_loss (for good: KIND@START)");
+  app.add_option("--out", out_dir, "the run folder (default runs/<date-time>)");
+  app.add_option("--duration", duration_s, "end each episode after this many seconds (default: at success, or "
+                                          "10 s after the operator's script ends)");
+  app.add_flag("--quiet", quiet, "print only the table");
+  app.add_flag("--no-plots", no_plots, "skip the PNG plots");
+  CLI11_PARSE(app, argc, argv);
+
+  std::vector<Task> tasks;
+  if (task_name == "all") {
+    tasks.assign(std::begin(duet::sim::all_tasks), std::end(duet::sim::all_tasks));
+  } else {
+    for (std::size_t start = 0; start <= task_name.size();) {  // a comma-separated list
+      const std::size_t comma = std::min(task_name.find(',', start), task_name.size());
+      const std::string name = task_name.substr(start, comma - start);
+      const auto task = duet::sim::task_from_string(name);
+      if (!task) return std::cerr << "duet-teleop: unknown task '" << name << "'\n", 2;
+      tasks.push_back(*task);
+      start = comma + 1;
+    }
+  }
+  for (std::size_t i = 0; i < tasks.size(); ++i)
+    for (std::size_t j = 0; j < i; ++j)
+      if (tasks[i] == tasks[j])
+        return std::cerr << "duet-teleop: --task names '" << to_string(tasks[i]) << "' twice\n", 2;
+  std::uint64_t seed = 0;
+  {
+    const char* end = seed_text.data() + seed_text.size();
+    const auto [ptr, ec] = std::from_chars(seed_text.data(), end, seed);
+    if (ec != std::errc{} || ptr != end || seed > (std::uint64_t{1} << 53))
+      return std::cerr << "duet-teleop: --seed '" << seed_text << "': not a whole number in 0 … 2^53\n", 2;
+  }
+  if (!std::isfinite(duration_s) || duration_s < 0.0 || duration_s > 3600.0)
+    return std::cerr << "duet-teleop: --duration " << duration_s << ": not a time in 0 … 3600 s\n", 2;
+  std::vector<FaultSpec> faults;
+  for (const std::string& text : fault_texts) {
+    auto fault = parse_fault(text);
+    if (!fault) return std::cerr << "duet-teleop: --fault: " << fault.error() << "\n", 2;
+    if (auto why = check_fault_window(*fault, faults); !why.empty())
+      return std::cerr << "duet-teleop: --fault " << text << ": " << why << "\n", 2;
+    faults.push_back(*fault);
+  }
+  if (source == "replay") {  // refused before the run folder exists
+    auto replay = ReplaySource::open(replay_file);
+    if (!replay) return std::cerr << "duet-teleop: " << replay.error().what() << "\n", 1;
+  }
+  if (source == "replay" && replay_file.empty()) return std::cerr << "duet-teleop: --source replay needs --replay FILE\n", 2;
+
+  auto lab = Lab::load(config_file);
+  if (!lab) return std::cerr << "duet-teleop: " << lab.error() << "\n", 1;
+  auto run_log = RunLog::create(out_dir, run_info(*lab, argc, argv, seed, reps));
+  if (!run_log) return std::cerr << "duet-teleop: " << run_log.error().what() << "\n", 1;
+
+  const int episodes = static_cast<int>(tasks.size()) * reps;
+  const auto wall_start = std::chrono::steady_clock::now();
+  std::vector<TaskTotals> totals(tasks.size());
+  TickStatistics ticks;
+  std::vector<std::string> safety_events;
+  int done = 0;
+  double simulated_s = 0.0;
+  for (std::size_t t = 0; t < tasks.size(); ++t) {
+    for (int rep = 0; rep < reps; ++rep) {
+      EpisodeRequest request{.task = tasks[t], .seed = seed + static_cast<std::uint64_t>(rep), .rep = rep,
+                             .source = source, .driver = driver, .replay_file = replay_file,
+                             .record_file = record_file, .faults = faults, .realtime = realtime,
+                             .duration_s = duration_s};
+      if (!quiet) {
+        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+        const double eta = done > 0 ? elapsed / done * (episodes - done) : 0.0;
+        std::cerr << "[" << done + 1 << "/" << episodes << "] " << to_string(tasks[t]) << " seed " << request.seed
+                  << "   elapsed " << clock_text(elapsed) << (done > 0 ? "  eta " + clock_text(eta) : "") << "\n";
+      }
+      auto result = run_episode(*lab, request, *run_log);
+      if (!result) return std::cerr << "duet-teleop: " << result.error() << "\n", 1;
+      ++done;
+      TaskTotals& row = totals[t];
+      ++row.runs;
+      row.successes += result->success ? 1 : 0;
+      row.self_collisions += result->self_collisions;
+      row.env_collisions += result->env_collisions;
+      row.timeouts += result->timeout ? 1 : 0;
+      if (result->success) row.completion_sum_s += result->completion_s;
+      ticks.merge(result->ticks);
+      simulated_s += result->simulated_s;
+      for (const std::string& e : result->safety_events)
+        safety_events.push_back(std::string(to_string(tasks[t])) + " s" + std::to_string(request.seed) + ": " + e);
+    }
+  }
+
+  std::printf("\n%-9s | %8s %5s %5s %8s %9s | %-22s\n", "task", "success", "self", "env", "timeouts",
+              "time [s]", "study (Table 4)");
+  std::printf("%-9s | %8s %5s %5s %8s %9s | %-22s\n", "", "[%]", "coll.", "coll.", "", "mean", "success  self  env");
+  for (std::size_t t = 0; t < tasks.size(); ++t) {
+    const TaskTotals& row = totals[t];
+    const StudyRow& study = study_table4[static_cast<int>(tasks[t])];
+    const double percent = 100.0 * row.successes / row.runs;
+    const double mean_time = row.successes > 0 ? row.completion_sum_s / row.successes : 0.0;
+    std::printf("%-9s | %8.2f %5d %5d %8d %9.1f | %6.2f %% %5d %4d\n", std::string(to_string(tasks[t])).c_str(),
+                percent, row.self_collisions, row.env_collisions, row.timeouts, mean_time, study.success_percent,
+                study.self_collisions, study.env_collisions);
+  }
+  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  std::printf("\n%d episode%s, %.1f s simulated in %.1f s (%.1fx real time)\n", episodes, episodes == 1 ? "" : "s",
+              simulated_s, wall_s, simulated_s / wall_s);
+  std::printf("controller tick: mean %.1f us, p99 %.1f us, max %.1f us over %zu ticks\n", ticks.mean_us(),
+              ticks.percentile_us(0.99), ticks.max_us(), ticks.count());
+  std::printf("safety events: %zu\n", safety_events.size());
+  for (const std::string& e : safety_events) std::printf("  %s\n", e.c_str());
+  if (!no_plots) {
+    const int plotted = make_plots(run_log->folder());
+    if (plotted != 0) std::fprintf(stderr, "duet-teleop: plots: gnuplot failed (exit %d)\n", plotted);
+  }
+  std::printf("\nreport: %s\n", run_log->folder().c_str());
+  return 0;
+}

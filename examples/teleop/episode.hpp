@@ -1,0 +1,379 @@
+// One episode of the app: a task in the simulator, an operator source, a
+// fresh controller, the 1 kHz loop between them, and the episode's logs.
+//
+// The loop, each millisecond of simulated time:
+//   driver state → controller.set_robot_state
+//   operator samples that arrived → controller.set_operator
+//   controller.tick → driver.send_velocities / send_gripper → world step
+//   feedback → operator; a row and the events → the logs
+#pragma once
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <expected>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "sim/bullet_driver.hpp"
+#include "sim/task_scripts.hpp"
+#include "teleop/lab.hpp"
+#include "teleop/operator_source.hpp"
+#include "teleop/replay_file.hpp"
+#include "teleop/run_log.hpp"
+
+namespace duet::teleop {
+
+using FaultSpec = Fault;
+
+/// The controller's computation time per tick, over one or more episodes.
+class TickStatistics {
+ public:
+  void add(std::chrono::nanoseconds t) { us_.push_back(static_cast<float>(static_cast<double>(t.count()) * 1e-3)); }
+  void merge(const TickStatistics& other) { us_.insert(us_.end(), other.us_.begin(), other.us_.end()); }
+  [[nodiscard]] std::size_t count() const noexcept { return us_.size(); }
+  [[nodiscard]] double mean_us() const {
+    double sum = 0.0;
+    for (float x : us_) sum += x;
+    return us_.empty() ? 0.0 : sum / static_cast<double>(us_.size());
+  }
+  [[nodiscard]] double percentile_us(double p) const {
+    if (us_.empty()) return 0.0;
+    std::vector<float> sorted = us_;
+    const auto k = static_cast<std::size_t>(std::ceil(p * static_cast<double>(sorted.size()))) - 1;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(k), sorted.end());
+    return sorted[k];
+  }
+  [[nodiscard]] double max_us() const { return us_.empty() ? 0.0 : *std::max_element(us_.begin(), us_.end()); }
+
+ private:
+  std::vector<float> us_;
+};
+
+struct EpisodeRequest {
+  sim::Task task = sim::Task::pencil;
+  std::uint64_t seed = 1;
+  int rep = 0;
+  std::string source = "scripted";  ///< scripted, adversarial, replay
+  std::string driver = "sim";       ///< sim (Bullet) or kinematic (no scene: no task success)
+  std::string replay_file;
+  std::string record_file;  ///< a prefix: <prefix>-<task>-s<seed>.txt
+  std::vector<Fault> faults;
+  bool realtime = false;
+  double extra_time_s = 10.0;  ///< the episode times out this long after the operator's script ends
+  double success_hold_s = 0.5; ///< success must hold this long (objects at rest, nothing held)
+  double duration_s = 0.0;     ///< > 0: the episode ends after this long, success or not
+};
+
+struct EpisodeSummary {
+  bool success = false;
+  int self_collisions = 0;
+  int env_collisions = 0;
+  bool timeout = false;
+  double completion_s = 0.0;
+  TickStatistics ticks;
+  std::vector<std::string> safety_events;
+  std::string why;  ///< the scene's account of the result
+  double simulated_s = 0.0;
+};
+
+/// The faults the app injects must be ones the controller can see, one at a
+/// time: after the operator has engaged (0.3 s into a script), at least
+/// 0.15 s long (past the 100 ms heartbeat timeout and many 90 Hz samples),
+/// and 1 s apart. Empty when `fault` may join `earlier`, else why not.
+inline std::string check_fault_window(const Fault& fault, const std::vector<Fault>& earlier) {
+  constexpr double first_start_s = 1.0, shortest_s = 0.15, apart_s = 1.0;
+  if (fault.start_s < first_start_s) return "starts before 1 s (the operator engages at 0.3 s)";
+  if (fault.kind != FaultKind::link_loss && fault.duration_s < shortest_s) return "lasts less than 0.15 s";
+  for (const Fault& e : earlier)
+    if (fault.start_s < e.end_s() + apart_s && e.start_s < fault.end_s() + apart_s)
+      return "overlaps another fault (faults must be 1 s apart)";
+  return {};
+}
+
+/// The limits the controller enforces, for run.json (the checker's input).
+inline RunInfo run_info(const Lab& lab, int argc, char** argv, std::uint64_t seed, int reps) {
+  RunInfo info;
+  info.app_version = "duet-teleop 0.1";
+  for (int i = 0; i < argc; ++i) info.command_line.emplace_back(argv[i]);
+  for (int r = 0; r < reps; ++r) info.seeds.push_back(seed + static_cast<std::uint64_t>(r));
+  info.period_s = lab.config.controller.period_s;
+  double longest_stop_s = 0.0;  // from the speed cap at full deceleration, with the jerk ramps
+  for (int arm = 0; arm < 2; ++arm) {
+    const Chain<7>& chain = arm == 0 ? lab.robot->left : lab.robot->right;
+    auto limits = make_rate_limits(chain, lab.config.controller.limiter);
+    if (!limits) continue;
+    ArmLimits& out = info.limits[static_cast<std::size_t>(arm)];
+    for (int j = 0; j < 7; ++j) {
+      const auto u = static_cast<std::size_t>(j);
+      out.position_min[u] = limits->position_min[j];
+      out.position_max[u] = limits->position_max[j];
+      out.velocity[u] = limits->velocity_max[j];
+      out.acceleration[u] = limits->acceleration_max[j];
+      out.jerk[u] = limits->jerk_max[j];
+      const double a = limits->acceleration_max[j];
+      longest_stop_s = std::max(longest_stop_s, limits->velocity_max[j] / a + a / limits->jerk_max[j]);
+    }
+  }
+  // A fault is seen at once (NaN, a jump, a released grip) or when the
+  // heartbeat times out; then the arm brakes to rest. The checker's bound
+  // is their sum, with a margin of 50 ms.
+  info.fault_reaction_s =
+      std::chrono::duration<double>(lab.config.controller.fsm.heartbeat_timeout).count() + longest_stop_s + 0.05;
+  return info;
+}
+
+/// Runs scripts/plot_run.sh over the run folder; its exit status.
+inline int make_plots(const std::filesystem::path& run_folder) {
+  const std::string command = std::string("bash '") + DUET_TELEOP_PLOT_SCRIPT + "' '" + run_folder.string() + "'";
+  return std::system(command.c_str());
+}
+
+/// The scripted operator of the app: a VR headset on the same machine
+/// (10 ± 3 ms from the tracker to the controller, inside the configured
+/// 25 ms interpolation delay), tremor and dropouts as the defaults, bursts
+/// of up to 4 lost samples (a 55 ms gap, inside the 60 ms the lab allows).
+inline ScriptedOperatorConfig scripted_operator_config() {
+  ScriptedOperatorConfig config;
+  config.stream.latency_s = 0.010;
+  config.stream.latency_jitter_s = 0.003;
+  config.stream.burst_length = 4;
+  return config;
+}
+
+namespace detail {
+
+inline Eigen::Vector3d tool_position(const DualArmModel<7>& robot, KinematicsData<7> (&data)[2], int arm,
+                                     const Vec7& q) {
+  const Chain<7>& chain = arm == 0 ? robot.left : robot.right;
+  forward_kinematics(chain, data[arm], q);
+  return (arm == 0 ? robot.root_T_left_base : robot.root_T_right_base) * data[arm].base_T_tool.translation();
+}
+
+inline std::unique_ptr<OperatorSource> make_source(const EpisodeRequest& request, const sim::TaskScene& scene,
+                                                   const Eigen::Isometry3d& tool0_left,
+                                                   const Eigen::Isometry3d& tool0_right, double& script_end_s,
+                                                   std::string& error) {
+  if (request.source == "scripted") {
+    TaskScript script = sim::make_script(request.task, scene, tool0_left, tool0_right);
+    script_end_s = script.duration_s;
+    // The operator holds the last pose (grip held) until the episode ends.
+    script.duration_s = request.duration_s > 0.0 ? request.duration_s : script.duration_s + request.extra_time_s;
+    auto made = ScriptedOperator::create(script, scripted_operator_config(), request.seed);
+    if (!made) return error = "scripted operator: " + made.error().what(), nullptr;
+    return std::make_unique<ScriptedOperator>(std::move(*made));
+  }
+  if (request.source == "adversarial") {
+    AdversarialConfig config;
+    script_end_s = config.duration_s;
+    auto made = AdversarialOperator::create(tool0_left, tool0_right, config, request.seed);
+    if (!made) return error = "adversarial operator: " + made.error().what(), nullptr;
+    return std::make_unique<AdversarialOperator>(std::move(*made));
+  }
+  auto made = ReplaySource::open(request.replay_file);
+  if (!made) return error = made.error().what(), nullptr;
+  script_end_s = made->records().empty() ? 0.0 : made->records().back().arrival_s;
+  return std::make_unique<ReplaySource>(std::move(*made));
+}
+
+}  // namespace detail
+
+/// Runs one episode into `<run>/<task>-s<seed>-r<rep>/`.
+inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, const EpisodeRequest& request,
+                                                              RunLog& run_log) {
+  using clock = std::chrono::steady_clock;
+  const double dt = lab.config.controller.period_s;
+  auto driver = sim::BulletDriver::create(*lab.description, *lab.robot, lab.allowed, lab.q_ready_left, lab.q_ready_right,
+                                          request.task, request.seed, dt);
+  if (!driver) return std::unexpected(driver.error());
+  auto controller = lab.make_controller();
+  if (!controller) return std::unexpected(controller.error());
+  auto log = run_log.episode(std::string(sim::to_string(request.task)), request.seed, request.rep);
+  if (!log) return std::unexpected(log.error().what());
+
+  double script_end_s = 0.0;
+  std::string error;
+  std::unique_ptr<OperatorSource> base =
+      detail::make_source(request, driver->scene(), driver->robot().tool_world_pose(Side::left),
+                          driver->robot().tool_world_pose(Side::right), script_end_s, error);
+  if (!base) return std::unexpected(error);
+  // The recorder sees the operator's own stream; the faults come after it
+  // (a replay with faults wraps the replay in the same plan).
+  std::ofstream record_stream;
+  std::unique_ptr<ReplayRecorder> recorder;
+  OperatorSource* operator_stream = base.get();
+  if (!request.record_file.empty()) {
+    const std::string path = request.record_file + "-" + std::string(sim::to_string(request.task)) + "-s" +
+                             std::to_string(request.seed) + ".txt";
+    record_stream.open(path);
+    if (!record_stream) return std::unexpected("cannot write the replay file " + path);
+    recorder = std::make_unique<ReplayRecorder>(*base, record_stream);
+    operator_stream = recorder.get();
+  }
+  auto plan = FaultPlan::create(request.faults);
+  if (!plan) return std::unexpected("--fault: " + plan.error().what());
+  FaultInjector faults(*operator_stream, *plan);
+  OperatorSource* source = &faults;
+
+  EpisodeSummary summary;
+  auto out = controller->make_output();
+  DualJointState<7> state;
+  std::vector<TimedSample> arrived;
+  std::vector<sim::CollisionEvent> collisions;
+  std::vector<sim::GraspChange> grasps;
+  KinematicsData<7> kin[2] = {KinematicsData<7>(lab.robot->left), KinematicsData<7>(lab.robot->right)};
+  ArmState previous[2] = {ArmState::idle, ArmState::idle};
+  Eigen::Vector3d target_world[2] = {Eigen::Vector3d::Constant(NAN), Eigen::Vector3d::Constant(NAN)};
+  std::size_t fault_events_logged = 0;
+  const clock::time_point t0{};
+  const double end_s = request.duration_s > 0.0 ? request.duration_s : script_end_s + request.extra_time_s;
+  double success_since = -1.0;
+  const auto wall_start = clock::now();
+  const char* sides[2] = {"left", "right"};
+
+  for (std::int64_t k = 0;; ++k) {
+    const double t = static_cast<double>(k) * dt;
+    const clock::time_point now = t0 + std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(t));
+    (void)driver->read_state(state);
+    (void)controller->set_robot_state(now, state.q_left, state.q_right);
+    arrived.clear();
+    source->poll(t, arrived);
+    for (const TimedSample& s : arrived) {
+      const auto at = [&](double x) {
+        return t0 + std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(x));
+      };
+      (void)controller->set_operator(at(s.stamp_s), at(s.arrival_s), s.sample);
+      for (int arm = 0; arm < 2; ++arm) {
+        const HandInput& hand = arm == 0 ? s.sample.left : s.sample.right;
+        if (hand.tracked) target_world[arm] = hand.vr_world_T_hand.translation();
+      }
+    }
+    const TickStatus status = controller->tick(now, out);
+    driver->send_velocities(out.left.qd, out.right.qd);
+    driver->send_gripper(Side::left, out.left.gripper);
+    driver->send_gripper(Side::right, out.right.gripper);
+    summary.ticks.add(out.compute_time);
+    if (status == TickStatus::monitor_stop)
+      summary.safety_events.push_back("t=" + std::to_string(t) + " s: monitor stop: " + std::string(to_string(out.monitor.violation)) +
+                                      " (arm " + std::to_string(out.monitor.arm) + ", index " +
+                                      std::to_string(out.monitor.index) + ", " + std::to_string(out.monitor.value) +
+                                      " against " + std::to_string(out.monitor.limit) + ")");
+
+    collisions.clear();
+    grasps.clear();
+    driver->step(collisions, grasps);
+
+    // The logs: FSM transitions, faults, contacts, grasps, the row.
+    const ArmOutput<7>* arms[2] = {&out.left, &out.right};
+    for (int arm = 0; arm < 2; ++arm) {
+      if (arms[arm]->state == previous[arm]) continue;
+      const std::string reason =
+          arms[arm]->last_transition ? std::string(to_string(*arms[arm]->last_transition)) : std::string("-");
+      log->fsm(t, sides[arm], to_string(previous[arm]), to_string(arms[arm]->state), reason);
+      if (arms[arm]->state == ArmState::safe_stop)
+        summary.safety_events.push_back("t=" + std::to_string(t) + " s: " + sides[arm] + " SAFE-STOP (" + reason + ")");
+      previous[arm] = arms[arm]->state;
+    }
+    for (; fault_events_logged < faults.events().size(); ++fault_events_logged) {
+      const FaultEvent& e = faults.events()[fault_events_logged];
+      const Fault& f = faults.plan().faults[e.fault];
+      const char* arm = f.left && f.right ? "both" : f.left ? "left" : "right";
+      if (e.begin) log->fault_start(e.t_s, arm, to_string(e.kind));
+      else log->fault_end(e.t_s, arm, to_string(e.kind));
+    }
+    for (const sim::CollisionEvent& c : collisions) {
+      log->contact(t, to_string(c.side), c.self ? ContactClass::self : ContactClass::environment, c.body_a, c.body_b);
+      (c.self ? summary.self_collisions : summary.env_collisions) += 1;
+    }
+    for (const sim::GraspChange& g : grasps)
+      log->event(t, to_string(g.side), EventKind::grasp, (g.grasped ? "grasped " : "released ") + g.object);
+
+    TickRow row;
+    row.t_s = t;
+    row.status = to_string(status);
+    row.state_l = to_string(out.left.state);
+    row.state_r = to_string(out.right.state);
+    row.cause_l = to_string(out.left.feedback.cause);
+    row.cause_r = to_string(out.right.feedback.cause);
+    row.haptic_l = out.left.feedback.intensity;
+    row.haptic_r = out.right.feedback.intensity;
+    row.tick_us = static_cast<double>(out.compute_time.count()) * 1e-3;
+    const Vec7* qs[2] = {&state.q_left, &state.q_right};
+    double* errors[2] = {&row.track_err_l_m, &row.track_err_r_m};
+    for (int arm = 0; arm < 2; ++arm)
+      *errors[arm] = arms[arm]->state == ArmState::active && target_world[arm].allFinite()
+                         ? (detail::tool_position(*lab.robot, kin, arm, *qs[arm]) - target_world[arm]).norm()
+                         : std::nan("");
+    row.min_pair_m = row.min_obstacle_m = std::numeric_limits<double>::infinity();
+    const CollisionModel& model = *lab.collision;
+    const auto& pairs = controller->collision_data().pairs;
+    for (std::size_t i = 0; i < pairs.size(); ++i) {
+      double& slot = model.is_environment_pair(model.pairs()[i]) ? row.min_obstacle_m : row.min_pair_m;
+      slot = std::min(slot, pairs[i].distance);
+    }
+    row.grip_cmd_l = out.left.gripper.closing;
+    row.grip_cmd_r = out.right.gripper.closing;
+    for (int j = 0; j < 7; ++j) {
+      const auto u = static_cast<std::size_t>(j);
+      row.q_l[u] = state.q_left[j];
+      row.q_r[u] = state.q_right[j];
+      row.qd_l[u] = out.left.qd[j];
+      row.qd_r[u] = out.right.qd[j];
+    }
+    log->tick_row(row);
+
+    OperatorFeedback feedback;
+    feedback.haptic[0] = out.left.feedback.intensity;
+    feedback.haptic[1] = out.right.feedback.intensity;
+    feedback.state[0] = out.left.state;
+    feedback.state[1] = out.right.state;
+    feedback.q[0] = state.q_left;
+    feedback.q[1] = state.q_right;
+    source->feedback(t, feedback);
+
+    // The end: success held (nothing in a gripper), or time out.
+    if (k % 10 == 0) {
+      const bool ok = driver->scene().success();
+      if (!ok) success_since = -1.0;
+      else if (success_since < 0.0) success_since = t;
+      if (ok && t - success_since >= request.success_hold_s) {
+        summary.success = true;
+        summary.completion_s = success_since;
+        break;
+      }
+    }
+    if (t >= end_s) {
+      summary.timeout = request.duration_s <= 0.0;
+      break;
+    }
+    if (request.realtime)
+      std::this_thread::sleep_until(wall_start + std::chrono::duration_cast<clock::duration>(
+                                                     std::chrono::duration<double>(t + dt)));
+  }
+  summary.why = driver->scene().describe();
+  summary.simulated_s = driver->time_s();
+  log->event(summary.success ? summary.completion_s : driver->time_s(), "both", EventKind::task,
+             (summary.success ? "success: " : "timeout: ") + summary.why);
+
+  EpisodeResult result;
+  result.success = summary.success;
+  result.self_collisions = summary.self_collisions;
+  result.env_collisions = summary.env_collisions;
+  result.timeout = summary.timeout;
+  if (summary.success) result.completion_s = summary.completion_s;
+  for (const Fault& f : request.faults)
+    result.faults.push_back({std::string(to_string(f.kind)), f.left && f.right ? "both" : f.left ? "left" : "right",
+                             f.start_s, f.kind == FaultKind::link_loss ? std::optional<double>{} : f.end_s()});
+  result.safety_events = static_cast<int>(summary.safety_events.size());
+  result.extra["why"] = summary.why;
+  if (auto finished = log->finish(result); !finished) return std::unexpected(finished.error().what());
+  return summary;
+}
+
+}  // namespace duet::teleop
