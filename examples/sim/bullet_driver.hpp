@@ -119,9 +119,6 @@ class BulletDriver {
   [[nodiscard]] const TaskScene& scene() const noexcept { return *p_->scene; }
   [[nodiscard]] const BulletRobot& robot() const noexcept { return *p_->robot; }
   [[nodiscard]] double time_s() const noexcept { return p_->world.time_s(); }
-  [[nodiscard]] bool holding() const noexcept {
-    return p_->graspers[0].held() != nullptr || p_->graspers[1].held() != nullptr;
-  }
 
  private:
   struct Parts {

@@ -114,7 +114,7 @@ int main(int argc, char** argv) {
   }
   if (!std::isfinite(duration_s) || duration_s < 0.0 || duration_s > 3600.0)
     return std::cerr << "duet-teleop: --duration " << duration_s << ": not a time in 0 … 3600 s\n", 2;
-  std::vector<FaultSpec> faults;
+  std::vector<Fault> faults;
   for (const std::string& text : fault_texts) {
     auto fault = parse_fault(text);
     if (!fault) return std::cerr << "duet-teleop: --fault: " << fault.error() << "\n", 2;

@@ -30,8 +30,6 @@
 
 namespace duet::teleop {
 
-using FaultSpec = Fault;
-
 /// The controller's computation time per tick, over one or more episodes.
 class TickStatistics {
  public:
