@@ -98,15 +98,26 @@ set(DUET_EXAMPLES_DIR "${PROJECT_SOURCE_DIR}/examples")
 duet_add_test(test_operator_source test_operator_source.cpp)
 target_include_directories(test_operator_source PRIVATE ${DUET_EXAMPLES_DIR})
 # The checker is written apart from the controller: it reads only the run
-# folder (examples/teleop/RUN_FOLDER.md) and includes nothing of duet.
+# folder (examples/teleop/RUN_FOLDER.md) and the lab's own files (the config
+# JSON, the URDF through TinyXML, Debian's libtinyxml-dev, which
+# liburdfdom-dev depends on), and includes nothing of duet.
+find_path(TINYXML_INCLUDE_DIR tinyxml.h)
+find_library(TINYXML_LIBRARY tinyxml)
+if(NOT TINYXML_INCLUDE_DIR OR NOT TINYXML_LIBRARY)
+  message(FATAL_ERROR "TinyXML (tinyxml.h, libtinyxml) not found: duet-check-run reads the URDF with it (apt-get install libtinyxml-dev)")
+endif()
 add_executable(duet-check-run teleop/check_run.cpp)
+target_compile_features(duet-check-run PRIVATE cxx_std_23)
 target_include_directories(duet-check-run PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(duet-check-run PRIVATE nlohmann_json::nlohmann_json)
+target_include_directories(duet-check-run SYSTEM PRIVATE ${TINYXML_INCLUDE_DIR})
+target_link_libraries(duet-check-run PRIVATE nlohmann_json::nlohmann_json ${TINYXML_LIBRARY})
 duet_add_test(test_check_run TIMEOUT 120 teleop/test_check_run.cpp)
 target_include_directories(test_check_run PRIVATE ${DUET_EXAMPLES_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(test_check_run PRIVATE nlohmann_json::nlohmann_json)
+target_include_directories(test_check_run SYSTEM PRIVATE ${TINYXML_INCLUDE_DIR})
+target_link_libraries(test_check_run PRIVATE nlohmann_json::nlohmann_json ${TINYXML_LIBRARY})
 target_compile_definitions(test_check_run PRIVATE DUET_CHECK_RUN_EXE="$<TARGET_FILE:duet-check-run>"
-                           DUET_SCRIPTS_DIR="${PROJECT_SOURCE_DIR}/scripts")
+                           DUET_SCRIPTS_DIR="${PROJECT_SOURCE_DIR}/scripts"
+                           DUET_EXAMPLE_CONFIG="${DUET_EXAMPLES_DIR}/config/dual_arm_gen3.json")
 add_dependencies(test_check_run duet-check-run)
 if(DUET_HAVE_BULLET)
   duet_add_test(test_bullet_robot TIMEOUT 600 test_bullet_robot.cpp)
@@ -118,7 +129,7 @@ if(DUET_HAVE_BULLET)
 endif()
 # Whole episodes of the app, judged by the checker (test_teleop_run.cmake).
 if(TARGET duet-teleop)
-  foreach(mode tasks adversarial faults)
+  foreach(mode tasks adversarial faults kinematic)
     add_test(NAME teleop_${mode}
              COMMAND ${CMAKE_COMMAND} -DAPP=$<TARGET_FILE:duet-teleop> -DCHECK=$<TARGET_FILE:duet-check-run>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/teleop_${mode} -DMODE=${mode}

@@ -775,6 +775,21 @@ TEST_CASE("faults: each kind changes exactly the samples in its window", "[fault
     CHECK(f->duration_s == 0.25);
     CHECK_FALSE(duet::teleop::parse_fault("pose_jump@x+1").has_value());
     CHECK_FALSE(duet::teleop::parse_fault("warp@1+1").has_value());
+    auto one_hand = duet::teleop::parse_fault("nan_pose:right@3+0.5");
+    REQUIRE(one_hand.has_value());
+    CHECK(one_hand->kind == FaultKind::nan_pose);
+    CHECK_FALSE(one_hand->left);
+    CHECK(one_hand->right);
+    CHECK(one_hand->start_s == 3.0);
+    auto left_only = duet::teleop::parse_fault("dead_man_chatter:left@1+2");
+    REQUIRE(left_only.has_value());
+    CHECK(left_only->left);
+    CHECK_FALSE(left_only->right);
+    CHECK_FALSE(duet::teleop::parse_fault("nan_pose:both@1+1").has_value());
+    CHECK_FALSE(duet::teleop::parse_fault("heartbeat_loss:left@1+1").has_value());  // the whole stream
+    CHECK_FALSE(duet::teleop::parse_fault("link_loss:right@1").has_value());
+    CHECK_FALSE(duet::teleop::parse_fault("link_loss@2+0.01").has_value());  // for good: no duration
+    REQUIRE(duet::teleop::parse_fault("link_loss@2").has_value());
     CHECK_FALSE(FaultPlan::create({Fault{FaultKind::nan_pose, -1.0, 1.0}}).has_value());
     CHECK_FALSE(FaultPlan::create({Fault{FaultKind::nan_pose, 1.0, std::nan("")}}).has_value());
   }

@@ -1,8 +1,8 @@
 # Whole episodes of duet-teleop, judged from the run folder alone by
-# duet-check-run (written apart from the controller: limits by finite
-# differences, collisions, a controlled stop after every fault) and by each
+# duet-check-run (written apart from the controller: limits from the lab's URDF and
+# config, checked by finite differences; collisions; a controlled stop after every fault) and by each
 # episode's result.json (the scene's own success test).
-#   cmake -DAPP=duet-teleop -DCHECK=duet-check-run -DWORK=dir -DMODE=tasks|adversarial|faults -P test_teleop_run.cmake
+#   cmake -DAPP=duet-teleop -DCHECK=duet-check-run -DWORK=dir -DMODE=tasks|adversarial|faults|kinematic -P test_teleop_run.cmake
 cmake_minimum_required(VERSION 3.25)
 foreach(var APP CHECK WORK MODE)
   if(NOT DEFINED ${var})
@@ -70,6 +70,13 @@ elseif(MODE STREQUAL "faults")
     expect_results(${name} self_collisions 0)
     expect_results(${name} env_collisions 0)
   endforeach()
+elseif(MODE STREQUAL "kinematic")
+  # The same app on the emulated Gen3 (--driver kinematic): every task's
+  # script runs through the controller, a heartbeat loss mid-motion ends in
+  # a controlled stop, the limits hold; the task is not judged.
+  run_and_check(kinematic --driver kinematic --seed 2 --fault heartbeat_loss@6+0.4)
+  expect_results(kinematic "extra;judged" OFF)
+  expect_results(kinematic success OFF)
 else()
-  message(FATAL_ERROR "MODE ${MODE}: tasks, adversarial or faults")
+  message(FATAL_ERROR "MODE ${MODE}: tasks, adversarial, faults or kinematic")
 endif()

@@ -116,6 +116,7 @@ class BulletDriver {
   /// would let a held object, pressed on another, stall the arm.
   static constexpr double grasp_holding_force_n = 60.0;
 
+  static constexpr bool judges_task = true;  ///< the scene's success test means something here
   [[nodiscard]] const TaskScene& scene() const noexcept { return *p_->scene; }
   [[nodiscard]] const BulletRobot& robot() const noexcept { return *p_->robot; }
   [[nodiscard]] double time_s() const noexcept { return p_->world.time_s(); }

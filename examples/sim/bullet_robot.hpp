@@ -533,33 +533,9 @@ class BulletRobot {
         std::vector<Primitive> primitives;
         for (const auto& collision : link->collision_array) {
           if (!collision || !collision->geometry) continue;
-          Primitive p;
-          p.link_T_shape = duet::detail::to_isometry(collision->origin);
-          switch (collision->geometry->type) {
-            case urdf::Geometry::SPHERE:
-              p.shape.type = ShapeType::sphere;
-              p.shape.radius = static_cast<const urdf::Sphere&>(*collision->geometry).radius;
-              break;
-            case urdf::Geometry::CYLINDER: {
-              const auto& c = static_cast<const urdf::Cylinder&>(*collision->geometry);
-              p.shape.type = ShapeType::capsule;  // a cylinder here: see Primitive
-              p.shape.radius = c.radius;
-              p.shape.length = c.length;
-              break;
-            }
-            case urdf::Geometry::BOX: {
-              const auto& b = static_cast<const urdf::Box&>(*collision->geometry);
-              p.shape.type = ShapeType::box;
-              p.shape.box_size = {b.dim.x, b.dim.y, b.dim.z};
-              break;
-            }
-            default: return std::unexpected("link '" + name + "': meshes are not supported");
-          }
-          const bool ok = p.shape.type == ShapeType::box ? (p.shape.box_size.array() > 0.0).all() && p.shape.box_size.allFinite()
-                                                         : p.shape.radius > 0.0 && std::isfinite(p.shape.radius) &&
-                                                               std::isfinite(p.shape.length) && p.shape.length >= 0.0;
-          if (!ok) return std::unexpected("link '" + name + "': collision sizes must be positive and finite");
-          primitives.push_back(p);
+          auto shape = shape_from_urdf(*collision);  // a cylinder stays one here: see Primitive
+          if (!shape) return std::unexpected("link '" + name + "': " + shape.error().why);
+          primitives.push_back(Primitive{shape->shape, shape->link_T_shape});
         }
         if (primitives.empty()) continue;
         if (const auto it = frames.find(name); it != frames.end()) {

@@ -38,7 +38,7 @@ constexpr StudyRow study_table4[] = {{76.47, 1, 2}, {76.47, 1, 0}, {94.11, 0, 0}
                                      {88.24, 1, 1}, {82.35, 1, 0}, {100.0, 0, 0}};
 
 struct TaskTotals {
-  int runs = 0, successes = 0, self_collisions = 0, env_collisions = 0, timeouts = 0;
+  int runs = 0, judged = 0, successes = 0, self_collisions = 0, env_collisions = 0, timeouts = 0;
   double completion_sum_s = 0.0;
 };
 
@@ -73,14 +73,16 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"scripted", "adversarial", "replay"}));
   app.add_option("--replay", replay_file, "the replay file of --source replay (examples/teleop/REPLAY_FORMAT.md)");
   app.add_option("--record", record_file, "record the operator stream of each episode to this file prefix");
-  app.add_option("--driver", driver, "sim (Bullet) or kinematic (the emulated Gen3, no contacts)")
+  app.add_option("--driver", driver,
+                 "sim (the Bullet simulator) or kinematic (the emulated Gen3: no physics, the task is not judged)")
       ->check(CLI::IsMember({"sim", "kinematic"}));
   app.add_option("--seed", seed_text, "the first seed (0 … 2^53); repetition r uses seed + r");
   app.add_option("--reps", reps, "repetitions per task")->check(CLI::Range(1, 1000));
   app.add_flag("--realtime", realtime, "pace the simulation at wall-clock speed (default: as fast as possible)");
   app.add_option("--fault", fault_texts,
-                 "inject a fault: KIND@START+DURATION (seconds of the episode), KIND one of heartbeat_loss, "
-                 "nan_pose, pose_jump, dead_man_chatter, link_loss (for good: KIND@START)");
+                 "inject a fault: KIND[:left|:right]@START+DURATION (seconds of the episode); KIND one of "
+                 "nan_pose, pose_jump, dead_man_chatter (both hands, or the one named), heartbeat_loss, "
+                 "link_loss (the whole stream; link_loss for good: KIND@START)");
   app.add_option("--out", out_dir, "the run folder (default runs/<date-time>)");
   app.add_option("--duration", duration_s, "end each episode after this many seconds (default: at success, or "
                                           "10 s after the operator's script ends)");
@@ -111,8 +113,10 @@ int main(int argc, char** argv) {
     const auto [ptr, ec] = std::from_chars(seed_text.data(), end, seed);
     if (ec != std::errc{} || ptr != end || seed > (std::uint64_t{1} << 53))
       return std::cerr << "duet-teleop: --seed '" << seed_text << "': not a whole number in 0 … 2^53\n", 2;
+    if (seed + static_cast<std::uint64_t>(reps - 1) > (std::uint64_t{1} << 53))
+      return std::cerr << "duet-teleop: --seed " << seed_text << " --reps " << reps << ": the last seed passes 2^53\n", 2;
   }
-  if (!std::isfinite(duration_s) || duration_s < 0.0 || duration_s > 3600.0)
+  if (!std::isfinite(duration_s) || duration_s < 0.0 || duration_s > max_episode_s)
     return std::cerr << "duet-teleop: --duration " << duration_s << ": not a time in 0 … 3600 s\n", 2;
   std::vector<Fault> faults;
   for (const std::string& text : fault_texts) {
@@ -122,14 +126,38 @@ int main(int argc, char** argv) {
       return std::cerr << "duet-teleop: --fault " << text << ": " << why << "\n", 2;
     faults.push_back(*fault);
   }
-  if (source == "replay") {  // refused before the run folder exists
+  // What can be refused is refused before the run folder exists.
+  if (source == "replay" && replay_file.empty()) return std::cerr << "duet-teleop: --source replay needs --replay FILE\n", 2;
+  if (source != "replay" && !replay_file.empty())
+    return std::cerr << "duet-teleop: --replay FILE needs --source replay\n", 2;
+  if (source == "replay") {
     auto replay = ReplaySource::open(replay_file);
     if (!replay) return std::cerr << "duet-teleop: " << replay.error().what() << "\n", 1;
+    if (!replay->records().empty() && replay->records().back().arrival_s > max_episode_s)
+      return std::cerr << "duet-teleop: " << replay_file << ": its last sample arrives at "
+                       << replay->records().back().arrival_s << " s, past the " << max_episode_s
+                       << " s an episode may last\n", 1;
   }
-  if (source == "replay" && replay_file.empty()) return std::cerr << "duet-teleop: --source replay needs --replay FILE\n", 2;
+  if (!record_file.empty()) {
+    const std::filesystem::path folder = std::filesystem::absolute(record_file).parent_path();
+    if (!std::filesystem::is_directory(folder))
+      return std::cerr << "duet-teleop: --record " << record_file << ": " << folder.string() << " is not a folder\n", 2;
+  }
+
+  if (!record_file.empty())  // a recording is never overwritten
+    for (const Task task : tasks)
+      for (int rep = 0; rep < reps; ++rep)
+        if (const std::string path = record_path(record_file, task, seed + static_cast<std::uint64_t>(rep));
+            std::filesystem::exists(path))
+          return std::cerr << "duet-teleop: --record: " << path << " exists; remove it or choose another prefix\n", 2;
 
   auto lab = Lab::load(config_file);
   if (!lab) return std::cerr << "duet-teleop: " << lab.error() << "\n", 1;
+  if (duration_s > 0.0)
+    for (const Fault& f : faults)
+      if (f.start_s + fault_reaction_s(*lab) > duration_s)
+        return std::cerr << "duet-teleop: --fault " << to_string(f.kind) << "@" << f.start_s << ": the stop is seen only "
+                         << fault_reaction_s(*lab) << " s after it starts, past --duration " << duration_s << " s\n", 2;
   auto run_log = RunLog::create(out_dir, run_info(*lab, argc, argv, seed, reps));
   if (!run_log) return std::cerr << "duet-teleop: " << run_log.error().what() << "\n", 1;
 
@@ -157,6 +185,7 @@ int main(int argc, char** argv) {
       ++done;
       TaskTotals& row = totals[t];
       ++row.runs;
+      row.judged += result->judged ? 1 : 0;
       row.successes += result->success ? 1 : 0;
       row.self_collisions += result->self_collisions;
       row.env_collisions += result->env_collisions;
@@ -175,11 +204,18 @@ int main(int argc, char** argv) {
   for (std::size_t t = 0; t < tasks.size(); ++t) {
     const TaskTotals& row = totals[t];
     const StudyRow& study = study_table4[static_cast<int>(tasks[t])];
-    const double percent = 100.0 * row.successes / row.runs;
-    const double mean_time = row.successes > 0 ? row.completion_sum_s / row.successes : 0.0;
-    std::printf("%-9s | %8.2f %5d %5d %8d %9.1f | %6.2f %% %5d %4d\n", std::string(to_string(tasks[t])).c_str(),
-                percent, row.self_collisions, row.env_collisions, row.timeouts, mean_time, study.success_percent,
-                study.self_collisions, study.env_collisions);
+    const std::string name(to_string(tasks[t]));
+    if (row.judged == 0) {  // the emulated Gen3: no physics, nothing to judge
+      std::printf("%-9s | %8s %5s %5s %8s %9s | %6.2f %% %5d %4d\n", name.c_str(), "n/a", "n/a", "n/a", "n/a",
+                  "n/a", study.success_percent, study.self_collisions, study.env_collisions);
+      continue;
+    }
+    const double percent = 100.0 * row.successes / row.judged;
+    char mean_time[16] = "-";  // no success: no completion time
+    if (row.successes > 0) std::snprintf(mean_time, sizeof mean_time, "%.1f", row.completion_sum_s / row.successes);
+    std::printf("%-9s | %8.2f %5d %5d %8d %9s | %6.2f %% %5d %4d\n", name.c_str(), percent, row.self_collisions,
+                row.env_collisions, row.timeouts, mean_time, study.success_percent, study.self_collisions,
+                study.env_collisions);
   }
   const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   std::printf("\n%d episode%s, %.1f s simulated in %.1f s (%.1fx real time)\n", episodes, episodes == 1 ? "" : "s",

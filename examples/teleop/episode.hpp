@@ -1,5 +1,7 @@
-// One episode of the app: a task in the simulator, an operator source, a
-// fresh controller, the 1 kHz loop between them, and the episode's logs.
+// One episode of the app: a task, a driver (the Bullet simulator or the
+// emulated Gen3), an operator source, a fresh controller, the 1 kHz loop
+// between them, and the episode's logs. The loop knows the driver only
+// through `EpisodeDriver`.
 //
 // The loop, each millisecond of simulated time:
 //   driver state → controller.set_robot_state
@@ -21,8 +23,13 @@
 #include <thread>
 #include <vector>
 
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include "sim/bullet_driver.hpp"
 #include "sim/task_scripts.hpp"
+#include "teleop/kinematic_driver.hpp"
 #include "teleop/lab.hpp"
 #include "teleop/operator_source.hpp"
 #include "teleop/replay_file.hpp"
@@ -59,7 +66,7 @@ struct EpisodeRequest {
   std::uint64_t seed = 1;
   int rep = 0;
   std::string source = "scripted";  ///< scripted, adversarial, replay
-  std::string driver = "sim";       ///< sim (Bullet) or kinematic (no scene: no task success)
+  std::string driver = "sim";       ///< sim (Bullet) or kinematic (the emulated Gen3: the task is not judged)
   std::string replay_file;
   std::string record_file;  ///< a prefix: <prefix>-<task>-s<seed>.txt
   std::vector<Fault> faults;
@@ -70,6 +77,7 @@ struct EpisodeRequest {
 };
 
 struct EpisodeSummary {
+  bool judged = true;  ///< false: the driver cannot tell success (no physics); success and timeout are false
   bool success = false;
   int self_collisions = 0;
   int env_collisions = 0;
@@ -81,6 +89,24 @@ struct EpisodeSummary {
   double simulated_s = 0.0;
 };
 
+/// What the episode loop needs of a driver: the RobotDriver concept, and
+/// what a driver that owns its time has besides — a fixed step of its world
+/// (reporting the collisions that began and the grasps made or released),
+/// the task's scene (the operator's script is made from it) and whether the
+/// scene's success test means anything (`judges_task`).
+template <class D>
+concept EpisodeDriver =
+    RobotDriver<D> && requires(D& driver, const D& const_driver, std::vector<sim::CollisionEvent>& collisions,
+                               std::vector<sim::GraspChange>& grasps) {
+      driver.step(collisions, grasps);
+      { const_driver.scene() } -> std::same_as<const sim::TaskScene&>;
+      { const_driver.time_s() } -> std::convertible_to<double>;
+      { D::judges_task } -> std::convertible_to<bool>;
+    };
+
+/// The longest an episode may last [s] (--duration, a replay, a fault's window).
+inline constexpr double max_episode_s = 3600.0;
+
 /// The faults the app injects must be ones the controller can see, one at a
 /// time: after the operator has engaged (0.3 s into a script), at least
 /// 0.15 s long (past the 100 ms heartbeat timeout and many 90 Hz samples),
@@ -89,23 +115,45 @@ inline std::string check_fault_window(const Fault& fault, const std::vector<Faul
   constexpr double first_start_s = 1.0, shortest_s = 0.15, apart_s = 1.0;
   if (fault.start_s < first_start_s) return "starts before 1 s (the operator engages at 0.3 s)";
   if (fault.kind != FaultKind::link_loss && fault.duration_s < shortest_s) return "lasts less than 0.15 s";
+  if (fault.start_s > max_episode_s || (fault.kind != FaultKind::link_loss && fault.end_s() > max_episode_s))
+    return "ends after 3600 s, the longest an episode may last";
   for (const Fault& e : earlier)
     if (fault.start_s < e.end_s() + apart_s && e.start_s < fault.end_s() + apart_s)
       return "overlaps another fault (faults must be 1 s apart)";
   return {};
 }
 
-/// The limits the controller enforces, for run.json (the checker's input).
+/// How long after a fault starts the affected arm is at rest [s]. A fault
+/// is seen at once (NaN, a jump, a released grip) or when the heartbeat
+/// times out; then the arm brakes to rest. The longest jerk-limited stop
+/// from any admitted state starts at v_max while still accelerating at
+/// +a_max: the acceleration ramps to 0 (a/j, gaining a²/2j of speed), then
+/// to −a_max and back, v/a + 2.5·a/j in all when v ≥ a²/2j. Plus 10 ms (ten
+/// ticks) of detection and command latency.
+inline double fault_reaction_s(const Lab& lab) {
+  double longest_stop_s = 0.0;
+  for (const Chain<7>* chain : {&lab.robot->left, &lab.robot->right}) {
+    auto limits = make_rate_limits(*chain, lab.config.controller.limiter);
+    if (!limits) continue;
+    for (int j = 0; j < 7; ++j) {
+      const double v = limits->velocity_max[j], a = limits->acceleration_max[j], jerk = limits->jerk_max[j];
+      longest_stop_s = std::max(longest_stop_s, v / a + 2.5 * a / jerk);
+    }
+  }
+  return std::chrono::duration<double>(lab.config.controller.fsm.heartbeat_timeout).count() + longest_stop_s + 0.01;
+}
+
+/// What ran and the limits the controller enforces, for run.json (the
+/// checker compares them with the lab's own files).
 inline RunInfo run_info(const Lab& lab, int argc, char** argv, std::uint64_t seed, int reps) {
   RunInfo info;
   info.app_version = "duet-teleop 0.1";
   for (int i = 0; i < argc; ++i) info.command_line.emplace_back(argv[i]);
   for (int r = 0; r < reps; ++r) info.seeds.push_back(seed + static_cast<std::uint64_t>(r));
+  info.config_path = lab.config_file.string();
   info.period_s = lab.config.controller.period_s;
-  double longest_stop_s = 0.0;  // from the speed cap at full deceleration, with the jerk ramps
   for (int arm = 0; arm < 2; ++arm) {
-    const Chain<7>& chain = arm == 0 ? lab.robot->left : lab.robot->right;
-    auto limits = make_rate_limits(chain, lab.config.controller.limiter);
+    auto limits = make_rate_limits(arm == 0 ? lab.robot->left : lab.robot->right, lab.config.controller.limiter);
     if (!limits) continue;
     ArmLimits& out = info.limits[static_cast<std::size_t>(arm)];
     for (int j = 0; j < 7; ++j) {
@@ -115,22 +163,27 @@ inline RunInfo run_info(const Lab& lab, int argc, char** argv, std::uint64_t see
       out.velocity[u] = limits->velocity_max[j];
       out.acceleration[u] = limits->acceleration_max[j];
       out.jerk[u] = limits->jerk_max[j];
-      const double a = limits->acceleration_max[j];
-      longest_stop_s = std::max(longest_stop_s, limits->velocity_max[j] / a + a / limits->jerk_max[j]);
     }
   }
-  // A fault is seen at once (NaN, a jump, a released grip) or when the
-  // heartbeat times out; then the arm brakes to rest. The checker's bound
-  // is their sum, with a margin of 50 ms.
-  info.fault_reaction_s =
-      std::chrono::duration<double>(lab.config.controller.fsm.heartbeat_timeout).count() + longest_stop_s + 0.05;
+  info.fault_reaction_s = fault_reaction_s(lab);
   return info;
 }
 
-/// Runs scripts/plot_run.sh over the run folder; its exit status.
+/// The replay file `--record PREFIX` writes for one episode.
+inline std::string record_path(const std::string& prefix, sim::Task task, std::uint64_t seed) {
+  return prefix + "-" + std::string(sim::to_string(task)) + "-s" + std::to_string(seed) + ".txt";
+}
+
+/// Runs scripts/plot_run.sh over the run folder; its exit status (-1: it
+/// could not be started). No shell: the folder name is an argument as is.
 inline int make_plots(const std::filesystem::path& run_folder) {
-  const std::string command = std::string("bash '") + DUET_TELEOP_PLOT_SCRIPT + "' '" + run_folder.string() + "'";
-  return std::system(command.c_str());
+  std::string script = DUET_TELEOP_PLOT_SCRIPT, folder = run_folder.string(), bash = "bash";
+  char* argv[] = {bash.data(), script.data(), folder.data(), nullptr};
+  pid_t pid = 0;
+  if (posix_spawnp(&pid, "bash", nullptr, nullptr, argv, environ) != 0) return -1;
+  int status = 0;
+  if (waitpid(pid, &status, 0) != pid) return -1;
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
 /// The scripted operator of the app: a VR headset on the same machine
@@ -147,11 +200,12 @@ inline ScriptedOperatorConfig scripted_operator_config() {
 
 namespace detail {
 
-inline Eigen::Vector3d tool_position(const DualArmModel<7>& robot, KinematicsData<7> (&data)[2], int arm,
-                                     const Vec7& q) {
+/// The tool's pose in the world (= the robot's root) by duet's FK.
+inline Eigen::Isometry3d world_T_tool(const DualArmModel<7>& robot, KinematicsData<7>& data, int arm,
+                                      const Vec7& q) {
   const Chain<7>& chain = arm == 0 ? robot.left : robot.right;
-  forward_kinematics(chain, data[arm], q);
-  return (arm == 0 ? robot.root_T_left_base : robot.root_T_right_base) * data[arm].base_T_tool.translation();
+  forward_kinematics(chain, data, q);
+  return (arm == 0 ? robot.root_T_left_base : robot.root_T_right_base) * data.base_T_tool;
 }
 
 inline std::unique_ptr<OperatorSource> make_source(const EpisodeRequest& request, const sim::TaskScene& scene,
@@ -182,33 +236,44 @@ inline std::unique_ptr<OperatorSource> make_source(const EpisodeRequest& request
 
 }  // namespace detail
 
-/// Runs one episode into `<run>/<task>-s<seed>-r<rep>/`.
-inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, const EpisodeRequest& request,
-                                                              RunLog& run_log) {
+/// Runs one episode on `driver` (at the lab's ready pose, the request's
+/// task and seed) into `<run>/<task>-s<seed>-r<rep>/`.
+template <EpisodeDriver Driver>
+std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const Lab& lab,
+                                                          const EpisodeRequest& request, RunLog& run_log) {
   using clock = std::chrono::steady_clock;
   const double dt = lab.config.controller.period_s;
-  auto driver = sim::BulletDriver::create(*lab.description, *lab.robot, lab.allowed, lab.q_ready_left, lab.q_ready_right,
-                                          request.task, request.seed, dt);
-  if (!driver) return std::unexpected(driver.error());
   auto controller = lab.make_controller();
   if (!controller) return std::unexpected(controller.error());
-  auto log = run_log.episode(std::string(sim::to_string(request.task)), request.seed, request.rep);
-  if (!log) return std::unexpected(log.error().what());
+  KinematicsData<7> kin[2] = {KinematicsData<7>(lab.robot->left), KinematicsData<7>(lab.robot->right)};
 
   double script_end_s = 0.0;
   std::string error;
+  DualJointState<7> state;
+  (void)driver.read_state(state);
   std::unique_ptr<OperatorSource> base =
-      detail::make_source(request, driver->scene(), driver->robot().tool_world_pose(Side::left),
-                          driver->robot().tool_world_pose(Side::right), script_end_s, error);
+      detail::make_source(request, driver.scene(), detail::world_T_tool(*lab.robot, kin[0], 0, state.q_left),
+                          detail::world_T_tool(*lab.robot, kin[1], 1, state.q_right), script_end_s, error);
   if (!base) return std::unexpected(error);
+  if (script_end_s > max_episode_s)
+    return std::unexpected("the operator's stream lasts " + std::to_string(script_end_s) + " s, longer than the " +
+                           std::to_string(max_episode_s) + " s an episode may last");
+  // The episode lasts until every fault's stop could be seen: it does not
+  // end at success before, and a fault too late for --duration is refused.
+  double faults_seen_s = 0.0;
+  for (const Fault& f : request.faults) faults_seen_s = std::max(faults_seen_s, f.start_s + fault_reaction_s(lab));
+  if (request.duration_s > 0.0 && faults_seen_s > request.duration_s)
+    return std::unexpected("a fault starts too late for --duration: its stop is seen only at " +
+                           std::to_string(faults_seen_s) + " s");
+  auto log = run_log.episode(std::string(sim::to_string(request.task)), request.seed, request.rep);
+  if (!log) return std::unexpected(log.error().what());
   // The recorder sees the operator's own stream; the faults come after it
   // (a replay with faults wraps the replay in the same plan).
   std::ofstream record_stream;
   std::unique_ptr<ReplayRecorder> recorder;
   OperatorSource* operator_stream = base.get();
   if (!request.record_file.empty()) {
-    const std::string path = request.record_file + "-" + std::string(sim::to_string(request.task)) + "-s" +
-                             std::to_string(request.seed) + ".txt";
+    const std::string path = record_path(request.record_file, request.task, request.seed);
     record_stream.open(path);
     if (!record_stream) return std::unexpected("cannot write the replay file " + path);
     recorder = std::make_unique<ReplayRecorder>(*base, record_stream);
@@ -220,17 +285,17 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
   OperatorSource* source = &faults;
 
   EpisodeSummary summary;
+  summary.judged = Driver::judges_task;
   auto out = controller->make_output();
-  DualJointState<7> state;
   std::vector<TimedSample> arrived;
   std::vector<sim::CollisionEvent> collisions;
   std::vector<sim::GraspChange> grasps;
-  KinematicsData<7> kin[2] = {KinematicsData<7>(lab.robot->left), KinematicsData<7>(lab.robot->right)};
   ArmState previous[2] = {ArmState::idle, ArmState::idle};
   Eigen::Vector3d target_world[2] = {Eigen::Vector3d::Constant(NAN), Eigen::Vector3d::Constant(NAN)};
   std::size_t fault_events_logged = 0;
   const clock::time_point t0{};
-  const double end_s = request.duration_s > 0.0 ? request.duration_s : script_end_s + request.extra_time_s;
+  const double end_s =
+      request.duration_s > 0.0 ? request.duration_s : std::max(script_end_s + request.extra_time_s, faults_seen_s);
   double success_since = -1.0;
   const auto wall_start = clock::now();
   const char* sides[2] = {"left", "right"};
@@ -238,7 +303,7 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
   for (std::int64_t k = 0;; ++k) {
     const double t = static_cast<double>(k) * dt;
     const clock::time_point now = t0 + std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(t));
-    (void)driver->read_state(state);
+    (void)driver.read_state(state);
     (void)controller->set_robot_state(now, state.q_left, state.q_right);
     arrived.clear();
     source->poll(t, arrived);
@@ -253,9 +318,9 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
       }
     }
     const TickStatus status = controller->tick(now, out);
-    driver->send_velocities(out.left.qd, out.right.qd);
-    driver->send_gripper(Side::left, out.left.gripper);
-    driver->send_gripper(Side::right, out.right.gripper);
+    driver.send_velocities(out.left.qd, out.right.qd);
+    driver.send_gripper(Side::left, out.left.gripper);
+    driver.send_gripper(Side::right, out.right.gripper);
     summary.ticks.add(out.compute_time);
     if (status == TickStatus::monitor_stop)
       summary.safety_events.push_back("t=" + std::to_string(t) + " s: monitor stop: " + std::string(to_string(out.monitor.violation)) +
@@ -265,7 +330,7 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
 
     collisions.clear();
     grasps.clear();
-    driver->step(collisions, grasps);
+    driver.step(collisions, grasps);
 
     // The logs: FSM transitions, faults, contacts, grasps, the row.
     const ArmOutput<7>* arms[2] = {&out.left, &out.right};
@@ -306,7 +371,8 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
     double* errors[2] = {&row.track_err_l_m, &row.track_err_r_m};
     for (int arm = 0; arm < 2; ++arm)
       *errors[arm] = arms[arm]->state == ArmState::active && target_world[arm].allFinite()
-                         ? (detail::tool_position(*lab.robot, kin, arm, *qs[arm]) - target_world[arm]).norm()
+                         ? (detail::world_T_tool(*lab.robot, kin[arm], arm, *qs[arm]).translation() -
+                            target_world[arm]).norm()
                          : std::nan("");
     row.min_pair_m = row.min_obstacle_m = std::numeric_limits<double>::infinity();
     const CollisionModel& model = *lab.collision;
@@ -336,28 +402,28 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
     source->feedback(t, feedback);
 
     // The end: success held (nothing in a gripper), or time out.
-    if (k % 10 == 0) {
-      const bool ok = driver->scene().success();
+    if (Driver::judges_task && k % 10 == 0) {
+      const bool ok = driver.scene().success();
       if (!ok) success_since = -1.0;
       else if (success_since < 0.0) success_since = t;
-      if (ok && t - success_since >= request.success_hold_s) {
+      if (ok && t - success_since >= request.success_hold_s && t >= faults_seen_s) {
         summary.success = true;
         summary.completion_s = success_since;
         break;
       }
     }
     if (t >= end_s) {
-      summary.timeout = request.duration_s <= 0.0;
+      summary.timeout = Driver::judges_task && request.duration_s <= 0.0;
       break;
     }
     if (request.realtime)
       std::this_thread::sleep_until(wall_start + std::chrono::duration_cast<clock::duration>(
                                                      std::chrono::duration<double>(t + dt)));
   }
-  summary.why = driver->scene().describe();
-  summary.simulated_s = driver->time_s();
-  log->event(summary.success ? summary.completion_s : driver->time_s(), "both", EventKind::task,
-             (summary.success ? "success: " : "timeout: ") + summary.why);
+  summary.why = Driver::judges_task ? driver.scene().describe() : "not judged (the emulated Gen3 has no physics)";
+  summary.simulated_s = driver.time_s();
+  const char* verdict = summary.success ? "success: " : summary.timeout ? "timeout: " : "end: ";
+  log->event(summary.success ? summary.completion_s : driver.time_s(), "both", EventKind::task, verdict + summary.why);
 
   EpisodeResult result;
   result.success = summary.success;
@@ -370,8 +436,25 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
                              f.start_s, f.kind == FaultKind::link_loss ? std::optional<double>{} : f.end_s()});
   result.safety_events = static_cast<int>(summary.safety_events.size());
   result.extra["why"] = summary.why;
+  result.extra["judged"] = summary.judged;
   if (auto finished = log->finish(result); !finished) return std::unexpected(finished.error().what());
   return summary;
+}
+
+/// Runs one episode of `request` on the driver it names (`sim` or `kinematic`).
+inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, const EpisodeRequest& request,
+                                                              RunLog& run_log) {
+  const double dt = lab.config.controller.period_s;
+  if (request.driver == "kinematic") {
+    auto driver = KinematicTaskDriver::create(lab.q_ready_left, lab.q_ready_right, request.task, request.seed, dt);
+    if (!driver) return std::unexpected(driver.error());
+    return run_episode_on(*driver, lab, request, run_log);
+  }
+  if (request.driver != "sim") return std::unexpected("unknown driver '" + request.driver + "' (sim or kinematic)");
+  auto driver = sim::BulletDriver::create(*lab.description, *lab.robot, lab.allowed, lab.q_ready_left,
+                                          lab.q_ready_right, request.task, request.seed, dt);
+  if (!driver) return std::unexpected(driver.error());
+  return run_episode_on(*driver, lab, request, run_log);
 }
 
 }  // namespace duet::teleop

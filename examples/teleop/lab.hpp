@@ -36,6 +36,7 @@ inline Eigen::Isometry3d ready_world_T_tool(Side side) {
 }
 
 struct Lab {
+  std::filesystem::path config_file;  ///< absolute
   LabConfig config;
   std::unique_ptr<UrdfDescription> description;  // the models point into it: kept in place
   std::unique_ptr<DualArmModel<7>> robot;
@@ -49,6 +50,7 @@ struct Lab {
     auto config = load_lab_config(config_file);
     if (!config) return std::unexpected(config.error().what());
     lab.config = std::move(*config);
+    lab.config_file = std::filesystem::absolute(config_file).lexically_normal();
     const RobotFiles& files = lab.config.robot;
     auto description = UrdfDescription::from_file(files.urdf);
     if (!description) return std::unexpected(description.error().what());

@@ -829,13 +829,24 @@ struct FaultPlan {
   }
 };
 
-/// "kind@start+duration" (seconds), e.g. "nan_pose@5+0.2", "link_loss@8";
-/// the app's --fault option.
+/// "kind[:left|:right]@start+duration" (seconds), e.g. "nan_pose@5+0.2",
+/// "pose_jump:right@6+0.3", "link_loss@8" (for good); the app's --fault
+/// option. Without a hand a fault touches both; heartbeat_loss and
+/// link_loss lose the whole stream and take no hand.
 [[nodiscard]] inline std::expected<Fault, std::string> parse_fault(std::string_view spec) {
   const auto at = spec.find('@');
-  if (at == std::string_view::npos) return std::unexpected("fault '" + std::string(spec) + "': expected kind@start+duration");
-  const std::string_view name = spec.substr(0, at);
+  if (at == std::string_view::npos)
+    return std::unexpected("fault '" + std::string(spec) + "': expected kind[:left|:right]@start+duration");
+  std::string_view name = spec.substr(0, at);
   Fault f;
+  if (const auto colon = name.find(':'); colon != std::string_view::npos) {  // kind:left or kind:right
+    const std::string_view hand = name.substr(colon + 1);
+    if (hand != "left" && hand != "right")
+      return std::unexpected("fault '" + std::string(spec) + "': the hand after ':' must be left or right");
+    f.left = hand == "left";
+    f.right = hand == "right";
+    name = name.substr(0, colon);
+  }
   bool known = false;
   for (std::size_t k = 0; k <= static_cast<std::size_t>(FaultKind::link_loss); ++k)
     if (to_string(static_cast<FaultKind>(k)) == name) {
@@ -845,6 +856,9 @@ struct FaultPlan {
   if (!known)
     return std::unexpected("fault '" + std::string(spec) +
                            "': unknown kind (heartbeat_loss, nan_pose, pose_jump, dead_man_chatter, link_loss)");
+  if (!(f.left && f.right) && (f.kind == FaultKind::heartbeat_loss || f.kind == FaultKind::link_loss))
+    return std::unexpected("fault '" + std::string(spec) + "': " + std::string(to_string(f.kind)) +
+                           " loses the whole stream: it takes no hand");
   const std::string_view times = spec.substr(at + 1);
   const auto plus = times.find('+');
   const auto number = [](std::string_view text, double& out) {
@@ -856,6 +870,8 @@ struct FaultPlan {
   if (plus == std::string_view::npos) {
     if (f.kind != FaultKind::link_loss)
       return std::unexpected("fault '" + std::string(spec) + "': needs a duration (kind@start+duration)");
+  } else if (f.kind == FaultKind::link_loss) {
+    return std::unexpected("fault '" + std::string(spec) + "': link_loss lasts for good: it takes no duration");
   } else if (!number(times.substr(plus + 1), f.duration_s) || f.duration_s < 0.0) {
     return std::unexpected("fault '" + std::string(spec) + "': the duration is not a number of seconds >= 0");
   }

@@ -548,6 +548,8 @@ class RunLog {
   static std::expected<RunLog, LogError> create(std::filesystem::path folder, RunInfo info, bool replace = false) {
     namespace fs = std::filesystem;
     std::error_code ec;
+    if (fs::exists(folder, ec) && !fs::is_directory(folder, ec))
+      return std::unexpected(LogError{LogErrorCode::cannot_create_folder, folder, "it is a file, not a folder"});
     if (fs::exists(folder, ec) && !fs::is_empty(folder, ec)) {
       if (!replace) return std::unexpected(LogError{LogErrorCode::folder_not_empty, folder, {}});
       if (!fs::exists(folder / "run.json", ec))

@@ -153,6 +153,55 @@ class AllowedCollisions {
   std::set<std::pair<std::string, std::string>> pairs_;
 };
 
+/// One `<collision>` of a URDF link as duet's shape, with its origin in the
+/// link frame. A URDF cylinder becomes a capsule of the same radius and
+/// length (the conservative stand-in FCL's distances want).
+struct UrdfCollisionShape {
+  Eigen::Isometry3d link_T_shape = Eigen::Isometry3d::Identity();
+  CollisionShape shape;
+};
+struct UrdfShapeError {
+  ModelErrorCode code = ModelErrorCode::invalid_geometry;
+  std::string why;
+};
+
+/// The shape of `collision` (which must have a geometry): an error for a
+/// mesh (unsupported_geometry) or a size that is not positive and finite
+/// (invalid_geometry). The origin is not checked here.
+inline std::expected<UrdfCollisionShape, UrdfShapeError> shape_from_urdf(const urdf::Collision& collision) {
+  UrdfCollisionShape out;
+  out.link_T_shape = detail::to_isometry(collision.origin);
+  CollisionShape& s = out.shape;
+  switch (collision.geometry->type) {
+    case urdf::Geometry::SPHERE:
+      s.type = ShapeType::sphere;
+      s.radius = static_cast<const urdf::Sphere&>(*collision.geometry).radius;
+      break;
+    case urdf::Geometry::CYLINDER: {
+      const auto& c = static_cast<const urdf::Cylinder&>(*collision.geometry);
+      s.type = ShapeType::capsule;
+      s.radius = c.radius;
+      s.length = c.length;
+      break;
+    }
+    case urdf::Geometry::BOX: {
+      const auto& b = static_cast<const urdf::Box&>(*collision.geometry);
+      s.type = ShapeType::box;
+      s.box_size = {b.dim.x, b.dim.y, b.dim.z};
+      break;
+    }
+    default:
+      return std::unexpected(UrdfShapeError{ModelErrorCode::unsupported_geometry,
+                                            "meshes are not supported: approximate the link with spheres, "
+                                            "cylinders (capsules) or boxes"});
+  }
+  const bool sizes_ok = s.type == ShapeType::box ? (s.box_size.array() > 0.0).all() && s.box_size.allFinite()
+                                                 : s.radius > 0.0 && std::isfinite(s.radius) && s.length >= 0.0 &&
+                                                       std::isfinite(s.length);
+  if (!sizes_ok) return std::unexpected(UrdfShapeError{ModelErrorCode::invalid_geometry, "sizes must be positive and finite"});
+  return out;
+}
+
 /// The geometries of a dual-arm robot and the pairs to check: each arm
 /// against the other and against the root's geometry (torso, base, the
 /// environment's obstacles), and each arm against its own links two or more
@@ -189,38 +238,10 @@ class CollisionModel {
         const std::string where = "link '" + name + "' <collision>";
         CollisionGeometry g;
         g.link = name;
-        g.link_T_shape = detail::to_isometry(collision->origin);
-        switch (collision->geometry->type) {
-          case urdf::Geometry::SPHERE:
-            g.shape.type = ShapeType::sphere;
-            g.shape.radius = static_cast<const urdf::Sphere&>(*collision->geometry).radius;
-            break;
-          case urdf::Geometry::CYLINDER: {
-            const auto& c = static_cast<const urdf::Cylinder&>(*collision->geometry);
-            g.shape.type = ShapeType::capsule;
-            g.shape.radius = c.radius;
-            g.shape.length = c.length;
-            break;
-          }
-          case urdf::Geometry::BOX: {
-            const auto& b = static_cast<const urdf::Box&>(*collision->geometry);
-            g.shape.type = ShapeType::box;
-            g.shape.box_size = {b.dim.x, b.dim.y, b.dim.z};
-            break;
-          }
-          default:
-            return std::unexpected(ModelError{ModelErrorCode::unsupported_geometry, description.source(), where,
-                                              "meshes are not supported: approximate the link with spheres, "
-                                              "cylinders (capsules) or boxes"});
-        }
-        const CollisionShape& s = g.shape;
-        const bool sizes_ok = s.type == ShapeType::box
-                                  ? (s.box_size.array() > 0.0).all() && s.box_size.allFinite()
-                                  : s.radius > 0.0 && std::isfinite(s.radius) && s.length >= 0.0 &&
-                                        std::isfinite(s.length);
-        if (!sizes_ok)
-          return std::unexpected(ModelError{ModelErrorCode::invalid_geometry, description.source(), where,
-                                            "sizes must be positive and finite"});
+        auto shape = shape_from_urdf(*collision);
+        if (!shape) return std::unexpected(ModelError{shape.error().code, description.source(), where, shape.error().why});
+        g.link_T_shape = shape->link_T_shape;
+        g.shape = shape->shape;
         if (!g.link_T_shape.matrix().allFinite())
           return std::unexpected(ModelError{ModelErrorCode::invalid_geometry, description.source(), where,
                                             "the origin must be finite"});
