@@ -87,6 +87,9 @@ struct Lab {
   std::expected<void, std::string> solve_ready() {
     IkConfig ik_config;
     ik_config.joint_limit_null_space_gain = 0.1;
+    // Set-up, not the control loop: no wall-clock deadline (the 5 ms default
+    // fails on a loaded machine), the iteration budget bounds it.
+    ik_config.timeout = std::chrono::nanoseconds::max();
     Vec7 seed;
     seed << 0.0, 0.6, 0.0, 1.9, 0.0, 0.9, 0.0;
     for (Side side : {Side::left, Side::right}) {
