@@ -118,7 +118,6 @@ class BulletDriver {
 
   static constexpr bool judges_task = true;  ///< the scene's success test means something here
   [[nodiscard]] const TaskScene& scene() const noexcept { return *p_->scene; }
-  [[nodiscard]] const BulletRobot& robot() const noexcept { return *p_->robot; }
   [[nodiscard]] double time_s() const noexcept { return p_->world.time_s(); }
 
  private:

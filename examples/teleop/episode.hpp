@@ -190,6 +190,9 @@ inline int make_plots(const std::filesystem::path& run_folder) {
 /// (10 ± 3 ms from the tracker to the controller, inside the configured
 /// 25 ms interpolation delay), tremor and dropouts as the defaults, bursts
 /// of up to 4 lost samples (a 55 ms gap, inside the 60 ms the lab allows).
+/// An independent drop next to a burst, or two bursts in a row, still
+/// makes a longer gap now and then; past the 100 ms heartbeat timeout the
+/// controller stops the arms (seed 8, at 7.9 s), as it should.
 inline ScriptedOperatorConfig scripted_operator_config() {
   ScriptedOperatorConfig config;
   config.stream.latency_s = 0.010;
