@@ -34,15 +34,17 @@ endfunction()
 # check that turns quadratic again (32 000 joints once took minutes).
 duet_add_test(test_model TIMEOUT 120 test_urdf_errors.cpp)
 duet_add_test(test_kinematics test_kinematics.cpp test_sincos.cpp)
-duet_add_test(test_ik test_ik.cpp test_resolved_rate.cpp)
+duet_add_test(test_ik test_ik.cpp test_resolved_rate.cpp test_resolved_rate_kinematics.cpp)
 duet_add_test(test_time test_timestamp_buffer.cpp)
 duet_add_test(test_safety test_command_validation.cpp test_dead_man.cpp test_rate_limiter.cpp test_stop_profile.cpp)
-duet_add_test(test_collision test_self_collision.cpp test_environment.cpp)
-duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp test_stop_tool_speed.cpp)
+# FCL is the oracle of the separation bound and of the closed-loop tests.
+find_package(fcl REQUIRED)
+duet_add_test(test_collision test_self_collision.cpp test_environment.cpp test_separation_bound.cpp)
+target_link_libraries(test_collision PRIVATE fcl)
+duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp test_stop_tool_speed.cpp test_guard_subset.cpp)
 # The controller in closed loop against a kinematic plant; FCL recomputes
 # every distance from the logged joint positions (an oracle apart from duet's
 # own closed forms).
-find_package(fcl REQUIRED)
 duet_add_test(test_controller TIMEOUT 900 test_controller.cpp test_controller_fuzz.cpp)
 target_link_libraries(test_controller PRIVATE fcl)
 # The lab's configuration file (JSON, nlohmann/json from Debian).

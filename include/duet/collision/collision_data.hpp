@@ -68,7 +68,7 @@ class CollisionData {
   /// sizes: every pass checks it (DUET_EXPECTS) before it writes.
   [[nodiscard]] bool built_for(const CollisionModel& model) const noexcept {
     return model_id_ == model.id() && root_T_shape.size() == model.geometries().size() &&
-           pairs.size() == model.pairs().size();
+           pose_finite.size() == model.geometries().size() && pairs.size() == model.pairs().size();
   }
   /// Pairs whose lower bound is beyond this [m] are `far` and cost no query.
   [[nodiscard]] double influence_distance() const noexcept { return influence_distance_; }
@@ -78,11 +78,16 @@ class CollisionData {
   int near_pairs = 0;       ///< pairs whose exact distance was computed in the last pass
   int colliding_pairs = 0;  ///< pairs in collision or failed in the last pass
   int closest_pair = -1;    ///< the pair with the smallest distance in the last pass
+  /// Per geometry, whether its pose was finite in the last pass (a shape
+  /// ignores some entries, a sphere its whole rotation: a NaN there still
+  /// fails its pairs).
+  std::vector<unsigned char> pose_finite;
 
  private:
   CollisionData(const CollisionModel& model, double influence_distance)
       : root_T_shape(model.geometries().size(), Eigen::Isometry3d::Identity()),
         pairs(model.pairs().size()),
+        pose_finite(model.geometries().size(), 1),
         model_id_(model.id()),
         influence_distance_(influence_distance) {}
 

@@ -45,14 +45,18 @@ void place_geometries(const CollisionModel& model, CollisionData& data, const Du
 
 namespace detail {
 
-/// Half the width of a shape (rotation R in the root frame) along the unit
-/// direction u [m]: how far its support reaches from its origin along ±u.
-inline double half_width(const CollisionShape& shape, const Eigen::Matrix3d& R, const Eigen::Vector3d& u) noexcept {
+/// Half the width of a shape (rotation R in the root frame) along the
+/// direction w, times |w| [m²]: how far its support reaches from its origin
+/// along ±w/|w|, scaled so that no division is needed for it.
+template <class Direction>
+inline double scaled_half_width(const CollisionShape& shape, const Eigen::Matrix3d& R, const Direction& w,
+                                double w_norm) noexcept {
   switch (shape.type) {
-    case ShapeType::sphere: return shape.radius;
-    case ShapeType::capsule: return shape.radius + std::abs(u.dot(R.col(2))) * shape.length / 2.0;
+    case ShapeType::sphere: return shape.radius * w_norm;
+    case ShapeType::capsule: return shape.radius * w_norm + std::abs(w.dot(R.col(2))) * shape.length / 2.0;
     case ShapeType::box:
-      return (shape.box_size.array() / 2.0 * (R.transpose() * u).array().abs()).sum();
+      return shape.box_size[0] / 2.0 * std::abs(w.dot(R.col(0))) + shape.box_size[1] / 2.0 * std::abs(w.dot(R.col(1))) +
+             shape.box_size[2] / 2.0 * std::abs(w.dot(R.col(2)));
   }
   return 0.0;
 }
@@ -60,19 +64,31 @@ inline double half_width(const CollisionShape& shape, const Eigen::Matrix3d& R, 
 /// A cheap lower bound on the distance between two placed shapes [m]: the
 /// gap between their projections onto a few axes (the line between their
 /// origins, and each box's face normals). Any axis gives a lower bound; the
-/// face normals are what make it tight for the long torso boxes.
+/// face normals are what make it tight for the long torso boxes. Along its
+/// own face normal k a box is half its size k wide. A NaN in an entry the
+/// shapes use gives NaN or −∞; entries they ignore (a sphere's rotation)
+/// are `compute_distances`' to check.
 inline double separation_lower_bound(const CollisionShape& a, const Eigen::Isometry3d& Ta, const CollisionShape& b,
                                      const Eigen::Isometry3d& Tb) noexcept {
   const Eigen::Vector3d between = Tb.translation() - Ta.translation();
   const double length = between.norm();
-  const auto gap_along = [&](const Eigen::Vector3d& u) {
-    return std::abs(between.dot(u)) - half_width(a, Ta.linear(), u) - half_width(b, Tb.linear(), u);
-  };
-  double bound = length > 1e-12 ? gap_along(between / length) : -std::numeric_limits<double>::infinity();
-  for (int k = 0; k < 3; ++k) {
-    if (a.type == ShapeType::box) bound = std::max(bound, gap_along(Ta.linear().col(k)));
-    if (b.type == ShapeType::box) bound = std::max(bound, gap_along(Tb.linear().col(k)));
-  }
+  double bound = -std::numeric_limits<double>::infinity();
+  if (length > 1e-12)
+    bound = length - (scaled_half_width(a, Ta.linear(), between, length) +
+                      scaled_half_width(b, Tb.linear(), between, length)) / length;
+  // A face normal is a unit vector: its scale is 1.
+  if (a.type == ShapeType::box)
+    for (int k = 0; k < 3; ++k) {
+      const auto normal = Ta.linear().col(k);
+      bound = std::max(bound, std::abs(between.dot(normal)) - a.box_size[k] / 2.0 -
+                                  scaled_half_width(b, Tb.linear(), normal, 1.0));
+    }
+  if (b.type == ShapeType::box)
+    for (int k = 0; k < 3; ++k) {
+      const auto normal = Tb.linear().col(k);
+      bound = std::max(bound, std::abs(between.dot(normal)) - b.box_size[k] / 2.0 -
+                                  scaled_half_width(a, Ta.linear(), normal, 1.0));
+    }
   return bound;
 }
 
@@ -89,13 +105,22 @@ inline bool compute_distances(const CollisionModel& model, CollisionData& data) 
   data.colliding_pairs = 0;
   data.closest_pair = -1;
   double closest = std::numeric_limits<double>::infinity();
+  for (std::size_t g = 0; g < data.root_T_shape.size(); ++g)
+    data.pose_finite[g] = data.root_T_shape[g].matrix().allFinite();
+  // The bounds first, in a loop of their own: with no branch on a result,
+  // the square roots and divisions of successive pairs overlap.
+  for (std::size_t p = 0; p < pairs.size(); ++p) {
+    const auto a = static_cast<std::size_t>(pairs[p].a), b = static_cast<std::size_t>(pairs[p].b);
+    const double bound = detail::separation_lower_bound(model.geometries()[a].shape, data.root_T_shape[a],
+                                                        model.geometries()[b].shape, data.root_T_shape[b]);
+    data.pairs[p].distance = data.pose_finite[a] && data.pose_finite[b] ? bound : -std::numeric_limits<double>::infinity();
+  }
   for (std::size_t p = 0; p < pairs.size(); ++p) {
     const auto a = static_cast<std::size_t>(pairs[p].a), b = static_cast<std::size_t>(pairs[p].b);
     const CollisionShape& shape_a = model.geometries()[a].shape;
     const CollisionShape& shape_b = model.geometries()[b].shape;
     PairDistance& out = data.pairs[p];
-    const double lower_bound =
-        detail::separation_lower_bound(shape_a, data.root_T_shape[a], shape_b, data.root_T_shape[b]);
+    const double lower_bound = out.distance;
     if (!std::isfinite(lower_bound)) {
       out.status = PairStatus::query_failed;  // a NaN pose: never free
       out.distance = -std::numeric_limits<double>::infinity();

@@ -38,6 +38,7 @@
 #include <cmath>
 #include <expected>
 #include <limits>
+#include <span>
 #include <vector>
 
 #include <Eigen/Core>
@@ -119,6 +120,7 @@ class BrakingGuard {
       }
     }
     guard.margins_.resize(static_cast<Eigen::Index>(model.pairs().size()));
+    guard.failed_.assign(model.pairs().size(), -1);
     return guard;
   }
 
@@ -130,15 +132,39 @@ class BrakingGuard {
     DUET_EXPECTS(travel.size() == 2 * dofs_ && data.pairs.size() == static_cast<std::size_t>(reach_.rows()),
                  "travel per joint of both arms; distances of this guard's model");
     GuardVerdict verdict;
+    failed_count_ = 0;
     margins_.noalias() = reach_ * travel;
     for (Eigen::Index p = 0; p < reach_.rows(); ++p) {
-      const PairDistance& pd = data.pairs[static_cast<std::size_t>(p)];
-      // A colliding pair or a failed query has distance ≤ 0 (or −inf): unsafe.
-      const double margin = (pd.collides() ? -std::numeric_limits<double>::infinity() : pd.distance) -
-                            margins_[p] - minimum_distance_;
+      const double margin = margin_of(data.pairs[static_cast<std::size_t>(p)], margins_[p]);
+      if (!(margin >= 0.0)) failed_[static_cast<std::size_t>(failed_count_++)] = static_cast<int>(p);
       if (!(margin >= verdict.margin)) {  // NaN-safe: a NaN margin is the worst
         verdict.margin = std::isnan(margin) ? -std::numeric_limits<double>::infinity() : margin;
         verdict.pair = static_cast<int>(p);
+      }
+    }
+    verdict.safe = verdict.margin >= 0.0;
+    return verdict;
+  }
+
+  /// The pairs that the last full `check` found unsafe, in pair order.
+  [[nodiscard]] std::span<const int> failed_pairs() const noexcept {
+    return {failed_.data(), static_cast<std::size_t>(failed_count_)};
+  }
+
+  /// `check` on some pairs only (indices into the model's pairs): for a
+  /// caller that knows the others pass, such as one that only lowered the
+  /// travel since a full check (a pair's margin falls as its travel grows).
+  [[nodiscard]] GuardVerdict check(const CollisionData& data, const Travel& travel,
+                                   std::span<const int> pairs) const noexcept {
+    DUET_EXPECTS(travel.size() == 2 * dofs_ && data.pairs.size() == static_cast<std::size_t>(reach_.rows()),
+                 "travel per joint of both arms; distances of this guard's model");
+    GuardVerdict verdict;
+    for (const int p : pairs) {
+      DUET_EXPECTS(p >= 0 && p < reach_.rows(), "a pair of this guard's model");
+      const double margin = margin_of(data.pairs[static_cast<std::size_t>(p)], reach_.row(p).dot(travel));
+      if (!(margin >= verdict.margin)) {
+        verdict.margin = std::isnan(margin) ? -std::numeric_limits<double>::infinity() : margin;
+        verdict.pair = p;
       }
     }
     verdict.safe = verdict.margin >= 0.0;
@@ -202,8 +228,17 @@ class BrakingGuard {
     return std::max((p0 - o).norm(), (p1 - o).norm());
   }
 
+  /// A pair's distance less its travel bound and ds_min [m]; a colliding
+  /// pair or a failed query has distance ≤ 0 (or −inf): unsafe.
+  double margin_of(const PairDistance& pd, double travel_bound) const noexcept {
+    return (pd.collides() ? -std::numeric_limits<double>::infinity() : pd.distance) - travel_bound -
+           minimum_distance_;
+  }
+
   Eigen::MatrixXd reach_;
   Eigen::VectorXd margins_;
+  std::vector<int> failed_;  ///< the first failed_count_ entries: the last full check's unsafe pairs
+  int failed_count_ = 0;
   double minimum_distance_ = 0.015;
   int dofs_ = 0;
 };

@@ -46,6 +46,7 @@
 #include <expected>
 #include <limits>
 #include <optional>
+#include <span>
 #include <tuple>
 #include <utility>
 
@@ -433,7 +434,8 @@ class DualArmController {
         cause[arm] = FeedbackCause::no_target;
         continue;
       }
-      auto step = rr_[arm].step(limiters_[arm].position(), base_T_target_[arm], target_twist_[arm], rr_result_[arm]);
+      // kin_ holds the tool pose and Jacobian at the commanded positions.
+      auto step = rr_[arm].step(kin_[arm], base_T_target_[arm], target_twist_[arm], rr_result_[arm]);
       if (!step) {
         fault = true;
         continue;
@@ -795,8 +797,11 @@ class DualArmController {
       if (c == Carrier::left) scaled[0] = active[0];
       if (c == Carrier::right) scaled[1] = active[1];
     }
+    // Lowering a speed only lowers the travel, so the pairs that pass at the
+    // asked speeds pass at every scale: only the failed ones are checked.
+    const std::span<const int> failed = guard_.failed_pairs();
     steady_travel(scaled, 0.0);
-    if (!guard_.check(collision_data_, travel_).safe) {
+    if (!guard_.check(collision_data_, travel_, failed).safe) {
       scaled[0] = active[0];  // another pair needs the other arm slowed too
       scaled[1] = active[1];
     }
@@ -805,7 +810,7 @@ class DualArmController {
     for (int iteration = 0; iteration < 6; ++iteration) {  // to 1/64 of the asked speed
       const double mid = 0.5 * (lo + hi);
       steady_travel(scaled, mid);
-      (guard_.check(collision_data_, travel_).safe ? lo : hi) = mid;
+      (guard_.check(collision_data_, travel_, failed).safe ? lo : hi) = mid;
     }
     const bool environment = collision_model_->is_environment_pair(pair);
     for (int arm = 0; arm < 2; ++arm) {

@@ -15,6 +15,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include <duet/core/contract.hpp>
 #include <duet/core/input_error.hpp>
 #include <duet/kinematics/jacobian.hpp>
 #include <duet/kinematics/kinematics_data.hpp>
@@ -175,13 +176,44 @@ class ResolvedRate {
   std::expected<void, InputError> step(const Eigen::MatrixBase<Derived>& q, const Eigen::Isometry3d& base_T_target,
                                        const Vector6d& base_twist_target, ResolvedRateResult<N>& out) noexcept {
     if (auto ok = validate_joint_positions(q, chain_->dofs(), "q"); !ok) return std::unexpected(ok.error());
+    if (auto ok = validate_target(base_T_target, base_twist_target); !ok) return std::unexpected(ok.error());
+    compute_tool_jacobian(*chain_, data_, q);
+    return step_from_kinematics(base_T_target, base_twist_target, out);
+  }
+
+  /// The same step from `at_q`, a Data of this step's chain on which
+  /// `compute_tool_jacobian` ran at the positions to step from (`at_q.q`):
+  /// a caller that has those kinematics anyway (the controller, for its
+  /// distances) saves computing them twice. Only the tool pose and the
+  /// Jacobian are read; `kinematics()` then holds those.
+  std::expected<void, InputError> step(const KinematicsData<N>& at_q, const Eigen::Isometry3d& base_T_target,
+                                       const Vector6d& base_twist_target, ResolvedRateResult<N>& out) noexcept {
+    DUET_EXPECTS(at_q.built_for(*chain_), "kinematics data built for this step's chain");
+    if (auto ok = validate_joint_positions(at_q.q, chain_->dofs(), "q"); !ok) return std::unexpected(ok.error());
+    if (auto ok = validate_target(base_T_target, base_twist_target); !ok) return std::unexpected(ok.error());
+    data_.q = at_q.q;
+    data_.base_T_tool = at_q.base_T_tool;
+    data_.base_J_tool = at_q.base_J_tool;
+    return step_from_kinematics(base_T_target, base_twist_target, out);
+  }
+
+ private:
+  static std::expected<void, InputError> validate_target(const Eigen::Isometry3d& base_T_target,
+                                                         const Vector6d& base_twist_target) noexcept {
     if (auto ok = validate_bounded_pose(base_T_target, "base_T_target"); !ok) return std::unexpected(ok.error());
     if (!base_twist_target.allFinite())
       return std::unexpected(InputError{InputErrorCode::not_finite, "base_twist_target"});
+    return {};
+  }
+
+  /// The step from data_ (tool pose and Jacobian at data_.q), inputs valid.
+  std::expected<void, InputError> step_from_kinematics(const Eigen::Isometry3d& base_T_target,
+                                                       const Vector6d& base_twist_target,
+                                                       ResolvedRateResult<N>& out) noexcept {
+    const auto& q = data_.q;
     const int n = chain_->dofs();
     out.limited_by = StepLimit::none;
     out.limiting_joint = -1;
-    compute_tool_jacobian(*chain_, data_, q);
     const auto& J = data_.base_J_tool;
 
     // Commanded twist: proportional to the error, each half capped.
@@ -269,7 +301,6 @@ class ResolvedRate {
     return {};
   }
 
- private:
   ResolvedRate(const Chain<N>& chain, const ResolvedRateConfig& config)
       : chain_(&chain),
         config_(config),

@@ -11,7 +11,6 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
-#include <Eigen/QR>
 
 #include <duet/fwd.hpp>
 
@@ -38,7 +37,7 @@ struct KinematicsData {
         cos_q(chain.dofs()),
         base_J_tool(6, chain.dofs()),
         tool_J_tool(6, chain.dofs()),
-        manipulability_qr(std::max(6, chain.dofs()), std::min(6, chain.dofs())) {
+        manipulability_work(std::max(6, chain.dofs()), std::min(6, chain.dofs())) {
     if constexpr (N == Eigen::Dynamic) base_T_joint.resize(static_cast<std::size_t>(chain.dofs()));
     std::fill(base_T_joint.begin(), base_T_joint.end(), Eigen::Isometry3d::Identity());
     base_T_link.assign(chain.bodies().size(), Eigen::Isometry3d::Identity());
@@ -47,6 +46,7 @@ struct KinematicsData {
     cos_q.setConstant(1.0);
     base_J_tool.setZero();
     tool_J_tool.setZero();
+    manipulability_work.setZero();
   }
 
   /// True if this Data was built for `chain` (or a copy of it) and its
@@ -80,11 +80,12 @@ struct KinematicsData {
   /// The same twist expressed in the tool frame.
   Jacobian tool_J_tool;
   /// Jᵀ (N × 6), or J for chains of fewer than 6 joints: the tall one, whose
-  /// QR gives the manipulability without squaring (see manipulability.hpp).
+  /// QR gives the manipulability without squaring (see manipulability.hpp);
+  /// the QR overwrites it.
   using TallJacobian =
       std::conditional_t<N == Eigen::Dynamic, Eigen::MatrixXd,
                          std::conditional_t<(N >= 6), Eigen::Matrix<double, N, 6>, Eigen::Matrix<double, 6, N>>>;
-  Eigen::HouseholderQR<TallJacobian> manipulability_qr;
+  TallJacobian manipulability_work;
 };
 
 }  // namespace duet
