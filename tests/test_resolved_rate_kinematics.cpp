@@ -385,6 +385,18 @@ void check_nan(const duet::Chain<N>& chain, std::mt19937_64& rng) {
       INFO("n " << n << ": NaN at J(" << i << "," << j << ")");
       CHECK_FALSE(std::isfinite(duet::manipulability(data)));
     }
+  // A zero row or column (an exactly singular J) does not hide a NaN elsewhere.
+  for (int zero = 0; zero < std::min(6, n); ++zero)
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < n; ++j) {
+        data.base_J_tool = J;
+        if (n >= 6) data.base_J_tool.row(zero).setZero();
+        else data.base_J_tool.col(zero).setZero();
+        if (data.base_J_tool(i, j) == 0.0) continue;
+        data.base_J_tool(i, j) = std::numeric_limits<double>::quiet_NaN();
+        INFO("n " << n << ": zero " << (n >= 6 ? "row " : "column ") << zero << ", NaN at J(" << i << "," << j << ")");
+        CHECK_FALSE(std::isfinite(duet::manipulability(data)));
+      }
 }
 
 }  // namespace

@@ -141,7 +141,8 @@ class ResolvedRate {
 
   [[nodiscard]] const ResolvedRateConfig& config() const noexcept { return config_; }
   [[nodiscard]] const Chain<N>& chain() const noexcept { return *chain_; }
-  /// The kinematics of the last step (tool pose, Jacobian).
+  /// The kinematics of the last step: its q, tool pose and Jacobian (the
+  /// rest of the Data only after a step from q).
   [[nodiscard]] const KinematicsData<N>& kinematics() const noexcept { return data_; }
 
   template <class Derived>

@@ -3,6 +3,7 @@
 /// Yoshikawa's manipulability measure.
 
 #include <cmath>
+#include <limits>
 
 #include <duet/kinematics/kinematics_data.hpp>
 
@@ -17,6 +18,9 @@ namespace detail {
 /// earlier reflections are applied.
 template <class Matrix>
 [[nodiscard]] double abs_r_diagonal_product(Matrix& A) noexcept {
+  // Non-finite in, NaN out: an entry that ends up off R's diagonal would
+  // otherwise drop out of the product.
+  if (!A.allFinite()) return std::numeric_limits<double>::quiet_NaN();
   const Eigen::Index cols = A.cols();
   double product = 1.0;
   for (Eigen::Index j = 0; j < cols; ++j) {
@@ -30,7 +34,7 @@ template <class Matrix>
     const double alpha = x[j] >= 0.0 ? -norm : norm;
     x[j] -= alpha;
     const double v_squared = x.squaredNorm();
-    if (!(v_squared > 0.0)) return std::isnan(v_squared) ? v_squared : 0.0;  // a zero column: rank deficient
+    if (!(v_squared > 0.0)) return std::isnan(v_squared) ? v_squared : 0.0;  // a zero column: R_jj = 0
     for (Eigen::Index c = j + 1; c < cols; ++c) A.col(c) -= (2.0 * x.dot(A.col(c)) / v_squared) * x;
   }
   return product;
