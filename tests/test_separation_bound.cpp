@@ -294,11 +294,11 @@ bool uses_rotation_entry(const CollisionShape& s, int col) {
   return s.type == ShapeType::box || (s.type == ShapeType::capsule && col == 2);
 }
 
-/// Counts the NaN poses (each of the 12 entries of either pose) that give a
-/// finite bound, split by whether the shape NaN'd reads that entry.
+/// Counts the NaN poses (each of the 12 entries of either pose, among the
+/// entries the shape NaN'd reads) that give a finite bound.
 struct NanCount {
-  int used = 0, used_finite = 0, ignored = 0, ignored_finite = 0;
-  std::string used_example, ignored_example;
+  int used = 0, used_finite = 0;
+  std::string used_example;
 };
 
 NanCount count_finite_bounds_with_nan(ShapeType ta, ShapeType tb, std::mt19937_64& rng) {
@@ -321,17 +321,17 @@ NanCount count_finite_bounds_with_nan(ShapeType ta, ShapeType tb, std::mt19937_6
         else
           T.translation()[entry - 9] = nan;
         const double bound = duet::detail::separation_lower_bound(a, A, b, B);
-        const bool used = entry >= 9 || uses_rotation_entry(side == 0 ? a : b, entry % 3);
+        if (entry < 9 && !uses_rotation_entry(side == 0 ? a : b, entry % 3)) continue;  // compute_distances' to check
         const bool finite = std::isfinite(bound) || bound > 0.0;  // +inf counts as finite here: "free"
-        (used ? c.used : c.ignored) += 1;
+        c.used += 1;
         if (!finite) continue;
-        (used ? c.used_finite : c.ignored_finite) += 1;
+        c.used_finite += 1;
         std::ostringstream s;
         s << "NaN in " << (side == 0 ? "Ta" : "Tb") << (entry < 9 ? " rotation(" : " translation(")
           << (entry < 9 ? entry / 3 : entry - 9);
         if (entry < 9) s << ", " << entry % 3;
         s << ") gives " << bound << " (trial " << trial << ")";
-        (used ? c.used_example : c.ignored_example) = s.str();
+        c.used_example = s.str();
       }
   }
   return c;
