@@ -11,6 +11,7 @@ option(DUET_BUILD_EXAMPLES "Build duet's examples" ${PROJECT_IS_TOP_LEVEL})
 option(DUET_BUILD_BENCHMARKS "Build duet's benchmarks (needs KDL and Google Benchmark)" ${PROJECT_IS_TOP_LEVEL})
 option(DUET_BUILD_FUZZERS "Build duet's libFuzzer targets (needs clang)" OFF)
 option(DUET_INSTALL "Generate duet's install rules" ${PROJECT_IS_TOP_LEVEL})
+option(DUET_WITH_KORTEX "Build the Kinova Gen3 driver over Kinova's Kortex C++ API (not in Debian; examples/kinova/README.md)" OFF)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(urdfdom REQUIRED)

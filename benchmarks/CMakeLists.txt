@@ -21,3 +21,13 @@ target_link_libraries(bench_collision PRIVATE duet_bench_support)
 
 add_executable(bench_controller bench_controller.cpp)
 target_link_libraries(bench_controller PRIVATE duet_bench_support)
+
+# The round trip through the reference system's middleware (ZeroC Ice), when
+# duet-teleop is built with it: a plain program (real-time, not Google
+# Benchmark's loop), starting its own icebox.
+if(TARGET duet_ice)
+  add_executable(bench_ice_roundtrip bench_ice_roundtrip.cpp)
+  target_link_libraries(bench_ice_roundtrip PRIVATE duet_ice)
+  target_compile_definitions(bench_ice_roundtrip PRIVATE
+    DUET_BENCH_LAB_CONFIG="${PROJECT_SOURCE_DIR}/examples/config/dual_arm_gen3.json")
+endif()

@@ -15,6 +15,10 @@ packages=(
   libfcl-dev nlohmann-json3-dev
   # the teleop app: the Bullet simulator, its command line, its plots
   libbullet-dev libcli11-dev gnuplot-nox
+  # the reference system's middleware: ZeroC Ice 3.7 and IceStorm (duet-teleop's
+  # --source ice, its KinovaArm drivers and servers, the fake front-end, the
+  # loopback tests)
+  libzeroc-ice-dev zeroc-ice-compilers libzeroc-icestorm3.7 zeroc-icebox python3-zeroc-ice
   # libFuzzer target: g++ 12 has no libFuzzer and clang 14 cannot compile
   # libstdc++'s <expected>, so the fuzz preset uses clang 19
   clang-19 libclang-rt-19-dev

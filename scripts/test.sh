@@ -10,7 +10,9 @@ bash scripts/install-deps.sh
 # its 10^4-episode fuzzer, the allocation counter, kinematics against KDL,
 # collision, the reference Gen3, the packaging tests, the loader's libFuzzer
 # run, the simulator, the task scenes, and duet-teleop episodes judged by
-# the run-folder checker. (bench_ik, bench_collision and bench_controller
+# the run-folder checker, the drivers' logic (emulated Gen3, Kortex), and the
+# reference system's middleware over loopback (IceStorm, the fake front-end,
+# served KinovaArm arms). (bench_ik, bench_collision, bench_controller and bench_ice_roundtrip
 # are built by `cmake --build --preset release`, not here: CI runs none.)
 cmake --preset release
 cmake --build --preset release-ci

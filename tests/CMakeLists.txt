@@ -97,8 +97,9 @@ endif()
 # sources, the run folder's checker, and with Bullet the simulator, the task
 # scenes and whole episodes of the app.
 set(DUET_EXAMPLES_DIR "${PROJECT_SOURCE_DIR}/examples")
-duet_add_test(test_operator_source test_operator_source.cpp)
+duet_add_test(test_operator_source test_operator_source.cpp test_ice_messages.cpp)
 target_include_directories(test_operator_source PRIVATE ${DUET_EXAMPLES_DIR})
+target_link_libraries(test_operator_source PRIVATE nlohmann_json::nlohmann_json)
 # The checker is written apart from the controller: it reads only the run
 # folder (examples/teleop/RUN_FOLDER.md) and the lab's own files (the config
 # JSON, the URDF through TinyXML, Debian's libtinyxml-dev, which
@@ -128,6 +129,12 @@ if(DUET_HAVE_BULLET)
   duet_add_test(test_task_scene TIMEOUT 600 test_task_scene.cpp)
   target_include_directories(test_task_scene PRIVATE ${DUET_EXAMPLES_DIR})
   target_link_libraries(test_task_scene PRIVATE duet::bullet)
+  # The drivers' own logic, apart from any middleware or SDK: the emulated
+  # Gen3 (first-order actuators, latency, jitter, the late-command stop) and
+  # the Kortex adapter's pure functions (units, framing, feedback, watchdog).
+  duet_add_test(test_drivers TIMEOUT 600 test_emulated_gen3.cpp test_kortex_logic.cpp)
+  target_include_directories(test_drivers PRIVATE ${DUET_EXAMPLES_DIR})
+  target_link_libraries(test_drivers PRIVATE duet::bullet)
 endif()
 # Whole episodes of the app, judged by the checker (test_teleop_run.cmake).
 if(TARGET duet-teleop)
@@ -138,4 +145,26 @@ if(TARGET duet-teleop)
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/test_teleop_run.cmake)
     set_tests_properties(teleop_${mode} PROPERTIES TIMEOUT 1200)
   endforeach()
+endif()
+
+# The reference system's middleware over loopback (tests/ice): IceStorm in an
+# IceBox of the test's own, the fake front-end, duet-teleop subscribed and
+# driving the simulator through served KinovaArm components.
+if(TARGET duet-teleop AND TARGET duet_ice)
+  find_program(DUET_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)  # Debian's, with python3-zeroc-ice
+  find_program(DUET_ICEBOX icebox)
+  if(DUET_PYTHON3 AND DUET_ICEBOX)
+    foreach(mode follow malformed served)
+      add_test(NAME ice_${mode}
+               COMMAND ${DUET_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/ice/test_ice_loopback.py ${mode}
+                       --app $<TARGET_FILE:duet-teleop> --check $<TARGET_FILE:duet-check-run>
+                       --frontend ${DUET_EXAMPLES_DIR}/ice/fake_frontend.py --slice ${DUET_EXAMPLES_DIR}/ice/slice
+                       --work ${CMAKE_CURRENT_BINARY_DIR}/ice_${mode})
+      # One at a time: each runs real-time processes that a loaded machine delays.
+      set_tests_properties(ice_${mode} PROPERTIES TIMEOUT 300 RESOURCE_LOCK ice_loopback)
+    endforeach()
+  else()
+    message(WARNING "/usr/bin/python3 or icebox not found: the Ice loopback tests are not registered "
+                    "(scripts/install-deps.sh installs python3-zeroc-ice and zeroc-icebox)")
+  endif()
 endif()

@@ -5,6 +5,8 @@
 //   duet-teleop --task cubes --reps 5 --seed 7
 //   duet-teleop --source adversarial --fault nan_pose@8+0.5 --fault heartbeat_loss@12+0.3
 //   duet-teleop --source replay --replay session.txt
+//   duet-teleop --source ice --driver sim-ice --duration 60   # the reference system's VR front-end
+//   duet-teleop --serve-arms                                  # the sim's arms as KinovaArm components
 //
 // Prints a table beside the study's Table 4, the controller's tick timings
 // and every safety event, and writes a run folder (examples/teleop/RUN_FOLDER.md).
@@ -12,6 +14,7 @@
 #include <charconv>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -22,6 +25,9 @@
 #include <CLI/CLI.hpp>
 
 #include "teleop/episode.hpp"
+#if DUET_WITH_ICE
+#include "ice/serve_arms.hpp"
+#endif
 
 namespace {
 
@@ -60,6 +66,12 @@ std::string default_run_folder() {
 int main(int argc, char** argv) {
   CLI::App app{"duet-teleop: dual-arm VR teleoperation in the Bullet simulator, through duet's controller"};
   std::string config_file = DUET_TELEOP_DEFAULT_CONFIG;
+#if DUET_WITH_ICE
+  std::string robocomp_file = DUET_TELEOP_DEFAULT_ROBOCOMP_CONFIG;
+#else
+  std::string robocomp_file;
+#endif
+  bool serve = false;
   std::string task_name = "all", source = "scripted", driver = "sim", replay_file, record_file;
   std::string out_dir = default_run_folder();
   std::string seed_text = "1";
@@ -69,13 +81,22 @@ int main(int argc, char** argv) {
   std::vector<std::string> fault_texts;
   app.add_option("--config", config_file, "the lab configuration (JSON)")->check(CLI::ExistingFile);
   app.add_option("--task", task_name, "all, or a comma-separated list of: pencil cubes handover cloth write erase");
-  app.add_option("--source", source, "the operator: scripted, adversarial or replay")
-      ->check(CLI::IsMember({"scripted", "adversarial", "replay"}));
+  app.add_option("--source", source,
+                 "the operator: scripted, adversarial, replay, or ice (the reference system's VR front-end over "
+                 "IceStorm; needs --duration)")
+      ->check(CLI::IsMember({"scripted", "adversarial", "replay", "ice"}));
   app.add_option("--replay", replay_file, "the replay file of --source replay (examples/teleop/REPLAY_FORMAT.md)");
   app.add_option("--record", record_file, "record the operator stream of each episode to this file prefix");
   app.add_option("--driver", driver,
-                 "sim (the Bullet simulator) or kinematic (the emulated Gen3: no physics, the task is not judged)")
-      ->check(CLI::IsMember({"sim", "kinematic"}));
+                 "sim (the Bullet simulator), kinematic (the emulated Gen3: no physics, the task is not judged), "
+                 "sim-ice (the simulator behind KinovaArm servers, driven over Ice) or ice (the KinovaArm "
+                 "components of the --robocomp file: the task is not judged)")
+      ->check(CLI::IsMember({"sim", "kinematic", "sim-ice", "ice"}));
+  app.add_option("--robocomp", robocomp_file, "the middleware's endpoints, topics and timeouts (JSON)")
+      ->check(CLI::ExistingFile);
+  app.add_flag("--serve-arms", serve,
+               "serve the simulator's arms as two KinovaArm components, with no controller of duet's, until "
+               "--duration (or Ctrl-C)");
   app.add_option("--seed", seed_text, "the first seed (0 … 2^53); repetition r uses seed + r");
   app.add_option("--reps", reps, "repetitions per task")->check(CLI::Range(1, 1000));
   app.add_flag("--realtime", realtime, "pace the simulation at wall-clock speed (default: as fast as possible)");
@@ -127,6 +148,20 @@ int main(int argc, char** argv) {
     faults.push_back(*fault);
   }
   // What can be refused is refused before the run folder exists.
+  const bool needs_ice = serve || source == "ice" || driver == "sim-ice" || driver == "ice";
+#if !DUET_WITH_ICE
+  if (needs_ice) return std::cerr << "duet-teleop: built without ZeroC Ice (scripts/install-deps.sh installs it)\n", 2;
+#endif
+  duet::ice::RoboCompConfig robocomp;
+  if (needs_ice) {
+    auto loaded = duet::ice::load_robocomp_config(robocomp_file);
+    if (!loaded) return std::cerr << "duet-teleop: --robocomp " << loaded.error() << "\n", 1;
+    robocomp = *loaded;
+  }
+  if (source == "ice" && duration_s <= 0.0)
+    return std::cerr << "duet-teleop: --source ice needs --duration (a live stream has no end of its own)\n", 2;
+  if (source == "ice" && reps * static_cast<int>(tasks.size()) != 1)
+    return std::cerr << "duet-teleop: --source ice runs one episode: one --task, --reps 1\n", 2;
   if (source == "replay" && replay_file.empty()) return std::cerr << "duet-teleop: --source replay needs --replay FILE\n", 2;
   if (source != "replay" && !replay_file.empty())
     return std::cerr << "duet-teleop: --replay FILE needs --source replay\n", 2;
@@ -158,6 +193,22 @@ int main(int argc, char** argv) {
       if (f.start_s + fault_reaction_s(*lab) > duration_s)
         return std::cerr << "duet-teleop: --fault " << to_string(f.kind) << "@" << f.start_s << ": the stop is seen only "
                          << fault_reaction_s(*lab) << " s after it starts, past --duration " << duration_s << " s\n", 2;
+#if DUET_WITH_ICE
+  if (serve) {
+    if (tasks.size() != 1) return std::cerr << "duet-teleop: --serve-arms serves one --task's scene\n", 2;
+    auto simulator = duet::sim::BulletDriver::create(*lab->description, *lab->robot, lab->allowed, lab->q_ready_left,
+                                                     lab->q_ready_right, tasks[0], seed, lab->config.controller.period_s);
+    if (!simulator) return std::cerr << "duet-teleop: " << simulator.error() << "\n", 1;
+    auto served = duet::ice::serve_arms(*simulator, robocomp, max_speeds(*lab, 0), max_speeds(*lab, 1),
+                                        lab->config.controller.period_s, duration_s);
+    if (!served) return std::cerr << "duet-teleop: " << served.error() << "\n", 1;
+    return 0;
+  }
+#endif
+  // Ctrl-C or SIGTERM ends the episode as its end time would: arms on the
+  // wall clock are brought to rest first, and zero speeds go to them.
+  std::signal(SIGINT, [](int) { stop_requested = true; });
+  std::signal(SIGTERM, [](int) { stop_requested = true; });
   auto run_log = RunLog::create(out_dir, run_info(*lab, argc, argv, seed, reps));
   if (!run_log) return std::cerr << "duet-teleop: " << run_log.error().what() << "\n", 1;
 
@@ -168,12 +219,12 @@ int main(int argc, char** argv) {
   std::vector<std::string> safety_events;
   int done = 0;
   double simulated_s = 0.0;
-  for (std::size_t t = 0; t < tasks.size(); ++t) {
-    for (int rep = 0; rep < reps; ++rep) {
+  for (std::size_t t = 0; t < tasks.size() && !stop_requested; ++t) {
+    for (int rep = 0; rep < reps && !stop_requested; ++rep) {
       EpisodeRequest request{.task = tasks[t], .seed = seed + static_cast<std::uint64_t>(rep), .rep = rep,
                              .source = source, .driver = driver, .replay_file = replay_file,
                              .record_file = record_file, .faults = faults, .realtime = realtime,
-                             .duration_s = duration_s};
+                             .duration_s = duration_s, .robocomp = robocomp};
       if (!quiet) {
         const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
         const double eta = done > 0 ? elapsed / done * (episodes - done) : 0.0;

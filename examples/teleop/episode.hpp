@@ -11,6 +11,7 @@
 #pragma once
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -34,6 +35,10 @@
 #include "teleop/operator_source.hpp"
 #include "teleop/replay_file.hpp"
 #include "teleop/run_log.hpp"
+#include "ice/robocomp_config.hpp"
+#if DUET_WITH_ICE
+#include "ice/ice_drivers.hpp"
+#endif
 
 namespace duet::teleop {
 
@@ -65,8 +70,11 @@ struct EpisodeRequest {
   sim::Task task = sim::Task::pencil;
   std::uint64_t seed = 1;
   int rep = 0;
-  std::string source = "scripted";  ///< scripted, adversarial, replay
-  std::string driver = "sim";       ///< sim (Bullet) or kinematic (the emulated Gen3: the task is not judged)
+  std::string source = "scripted";  ///< scripted, adversarial, replay, ice (the reference system's VR front-end)
+  /// sim (Bullet), kinematic (the emulated Gen3: the task is not judged),
+  /// sim-ice (Bullet behind KinovaArm servers, driven over Ice), ice (remote
+  /// KinovaArm components: not judged)
+  std::string driver = "sim";
   std::string replay_file;
   std::string record_file;  ///< a prefix: <prefix>-<task>-s<seed>.txt
   std::vector<Fault> faults;
@@ -74,6 +82,7 @@ struct EpisodeRequest {
   double extra_time_s = 10.0;  ///< the episode times out this long after the operator's script ends
   double success_hold_s = 0.5; ///< success must hold this long (objects at rest, nothing held)
   double duration_s = 0.0;     ///< > 0: the episode ends after this long, success or not
+  ice::RoboCompConfig robocomp;  ///< the middleware's endpoints (source ice, drivers sim-ice and ice)
 };
 
 struct EpisodeSummary {
@@ -103,6 +112,10 @@ concept EpisodeDriver =
       { const_driver.time_s() } -> std::convertible_to<double>;
       { D::judges_task } -> std::convertible_to<bool>;
     };
+
+/// Set by SIGINT / SIGTERM (duet-teleop installs the handlers): the episode
+/// ends as at its end time, arms on the wall clock brought to rest first.
+inline std::atomic<bool> stop_requested{false};
 
 /// The longest an episode may last [s] (--duration, a replay, a fault's window).
 inline constexpr double max_episode_s = 3600.0;
@@ -231,6 +244,16 @@ inline std::unique_ptr<OperatorSource> make_source(const EpisodeRequest& request
     if (!made) return error = "adversarial operator: " + made.error().what(), nullptr;
     return std::make_unique<AdversarialOperator>(std::move(*made));
   }
+  if (request.source == "ice") {
+#if DUET_WITH_ICE
+    script_end_s = 0.0;  // a live stream: the episode lasts --duration
+    auto made = ice::IceOperatorSource::subscribe(request.robocomp);
+    if (!made) return error = made.error(), nullptr;
+    return std::move(*made);
+#else
+    return error = "duet-teleop was built without ZeroC Ice (--source ice)", nullptr;
+#endif
+  }
   auto made = ReplaySource::open(request.replay_file);
   if (!made) return error = made.error().what(), nullptr;
   script_end_s = made->records().empty() ? 0.0 : made->records().back().arrival_s;
@@ -253,7 +276,17 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   double script_end_s = 0.0;
   std::string error;
   DualJointState<7> state;
-  (void)driver.read_state(state);
+  // A driver on the wall clock (over a network) runs in real time, and its
+  // first state may take a moment: the operator's script starts from it.
+  const bool wall_clock = !driver.capabilities().simulated || request.source == "ice";
+  if (!driver.capabilities().simulated) {
+    const auto give_up = clock::now() + std::chrono::seconds(5);
+    while (!driver.read_state(state))
+      if (clock::now() > give_up) return std::unexpected(std::string("no joint state from the arms within 5 s"));
+      else std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  } else {
+    (void)driver.read_state(state);
+  }
   std::unique_ptr<OperatorSource> base =
       detail::make_source(request, driver.scene(), detail::world_T_tool(*lab.robot, kin[0], 0, state.q_left),
                           detail::world_T_tool(*lab.robot, kin[1], 1, state.q_right), script_end_s, error);
@@ -296,20 +329,39 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   ArmState previous[2] = {ArmState::idle, ArmState::idle};
   Eigen::Vector3d target_world[2] = {Eigen::Vector3d::Constant(NAN), Eigen::Vector3d::Constant(NAN)};
   std::size_t fault_events_logged = 0;
-  const clock::time_point t0{};
   const double end_s =
       request.duration_s > 0.0 ? request.duration_s : std::max(script_end_s + request.extra_time_s, faults_seen_s);
   double success_since = -1.0;
   const auto wall_start = clock::now();
+  // Simulated drivers stamp in their own time from 0; a driver on the wall
+  // clock stamps in steady_clock's, and the loop's time is then the wall's.
+  const clock::time_point t0 = driver.capabilities().simulated ? clock::time_point{} : wall_start;
+  source->start(wall_start);
+  std::vector<std::string> notes;
+  OperatorSample last_sample;  // the operator's last sample, for the release at the end
+  bool winding_down = false;
+  double wind_down_until_s = 0.0;
   const char* sides[2] = {"left", "right"};
 
   for (std::int64_t k = 0;; ++k) {
     const double t = static_cast<double>(k) * dt;
     const clock::time_point now = t0 + std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(t));
-    (void)driver.read_state(state);
-    (void)controller->set_robot_state(now, state.q_left, state.q_right);
+    // A fresh state only: a stale one is never re-stamped as new (the
+    // controller stops on its age). A wall-clock state measured after this
+    // tick's nominal time counts as received at it: no younger than it is.
+    if (driver.read_state(state))
+      (void)controller->set_robot_state(driver.capabilities().simulated ? now : std::min(state.stamp, now),
+                                        state.q_left, state.q_right);
     arrived.clear();
     source->poll(t, arrived);
+    if (!arrived.empty()) last_sample = arrived.back().sample;
+    if (winding_down) {  // the operator lets go: a released sample every tick keeps the heartbeat
+      arrived.clear();
+      OperatorSample released = last_sample;
+      released.left.grip = released.right.grip = 0.0;
+      released.left.tracked = released.right.tracked = Interpolation<OperatorSample>::valid(released);
+      arrived.push_back(TimedSample{t, t, released});
+    }
     for (const TimedSample& s : arrived) {
       const auto at = [&](double x) {
         return t0 + std::chrono::duration_cast<clock::duration>(std::chrono::duration<double>(x));
@@ -359,6 +411,10 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
     }
     for (const sim::GraspChange& g : grasps)
       log->event(t, to_string(g.side), EventKind::grasp, (g.grasped ? "grasped " : "released ") + g.object);
+    notes.clear();
+    source->take_notes(notes);
+    if constexpr (requires { driver.take_notes(notes); }) driver.take_notes(notes);
+    for (const std::string& note : notes) log->event(t, "", EventKind::link, note);
 
     TickRow row;
     row.t_s = t;
@@ -404,22 +460,37 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
     feedback.q[1] = state.q_right;
     source->feedback(t, feedback);
 
-    // The end: success held (nothing in a gripper), or time out.
-    if (Driver::judges_task && k % 10 == 0) {
-      const bool ok = driver.scene().success();
-      if (!ok) success_since = -1.0;
-      else if (success_since < 0.0) success_since = t;
-      if (ok && t - success_since >= request.success_hold_s && t >= faults_seen_s) {
-        summary.success = true;
-        summary.completion_s = success_since;
-        break;
+    // The end: success held (nothing in a gripper), time out, or Ctrl-C.
+    // Arms on the wall clock keep what they were sent after the loop: they
+    // are brought to rest first (the operator released), never left moving.
+    const bool at_rest = out.left.qd.isZero(0.0) && out.right.qd.isZero(0.0) && out.left.state != ArmState::active &&
+                         out.right.state != ArmState::active;
+    if (winding_down) {
+      if (at_rest || t >= wind_down_until_s) break;
+    } else {
+      bool finished = false;
+      if (Driver::judges_task && k % 10 == 0) {
+        const bool ok = driver.scene().success();
+        if (!ok) success_since = -1.0;
+        else if (success_since < 0.0) success_since = t;
+        if (ok && t - success_since >= request.success_hold_s && t >= faults_seen_s) {
+          summary.success = true;
+          summary.completion_s = success_since;
+          finished = true;
+        }
+      }
+      if (!finished && (t >= end_s || stop_requested.load())) {
+        summary.timeout = Driver::judges_task && request.duration_s <= 0.0 && !stop_requested.load();
+        finished = true;
+      }
+      if (finished && (driver.capabilities().simulated || at_rest)) break;
+      if (finished) {
+        winding_down = true;
+        wind_down_until_s = t + fault_reaction_s(lab) + 0.5;
+        log->event(t, "both", EventKind::link, "the episode ends: the operator released, the arms brought to rest");
       }
     }
-    if (t >= end_s) {
-      summary.timeout = Driver::judges_task && request.duration_s <= 0.0;
-      break;
-    }
-    if (request.realtime)
+    if (request.realtime || wall_clock)
       std::this_thread::sleep_until(wall_start + std::chrono::duration_cast<clock::duration>(
                                                      std::chrono::duration<double>(t + dt)));
   }
@@ -444,7 +515,13 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   return summary;
 }
 
-/// Runs one episode of `request` on the driver it names (`sim` or `kinematic`).
+/// The joint speed limits of an arm (0 left, 1 right) as the controller enforces them [rad/s].
+inline Vec7 max_speeds(const Lab& lab, int arm) {
+  auto limits = make_rate_limits(arm == 0 ? lab.robot->left : lab.robot->right, lab.config.controller.limiter);
+  return limits ? Vec7(limits->velocity_max) : Vec7::Zero();
+}
+
+/// Runs one episode of `request` on the driver it names.
 inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, const EpisodeRequest& request,
                                                               RunLog& run_log) {
   const double dt = lab.config.controller.period_s;
@@ -453,10 +530,30 @@ inline std::expected<EpisodeSummary, std::string> run_episode(const Lab& lab, co
     if (!driver) return std::unexpected(driver.error());
     return run_episode_on(*driver, lab, request, run_log);
   }
-  if (request.driver != "sim") return std::unexpected("unknown driver '" + request.driver + "' (sim or kinematic)");
+  if (request.driver == "ice") {
+#if DUET_WITH_ICE
+    auto driver = ice::RemoteArmsDriver::create(request.robocomp, request.task, request.seed, dt);
+    if (!driver) return std::unexpected(driver.error());
+    return run_episode_on(*driver, lab, request, run_log);
+#else
+    return std::unexpected(std::string("duet-teleop was built without ZeroC Ice (--driver ice)"));
+#endif
+  }
+  if (request.driver != "sim" && request.driver != "sim-ice")
+    return std::unexpected("unknown driver '" + request.driver + "' (sim, kinematic, sim-ice or ice)");
   auto driver = sim::BulletDriver::create(*lab.description, *lab.robot, lab.allowed, lab.q_ready_left,
                                           lab.q_ready_right, request.task, request.seed, dt);
   if (!driver) return std::unexpected(driver.error());
+  if (request.driver == "sim-ice") {
+#if DUET_WITH_ICE
+    auto served = ice::SimOverIceDriver::create(std::move(*driver), request.robocomp, max_speeds(lab, 0),
+                                                max_speeds(lab, 1), dt);
+    if (!served) return std::unexpected(served.error());
+    return run_episode_on(*served, lab, request, run_log);
+#else
+    return std::unexpected(std::string("duet-teleop was built without ZeroC Ice (--driver sim-ice)"));
+#endif
+  }
   return run_episode_on(*driver, lab, request, run_log);
 }
 

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <array>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -73,6 +74,12 @@ class OperatorSource {
   /// True once the source has handed out everything it will: a loop
   /// `while (!source.finished(t)) { source.poll(t, out); … }` loses nothing.
   [[nodiscard]] virtual bool finished(double t_s) const = 0;
+  /// The episode starts now on the wall clock: a source fed in real time
+  /// (over a network) measures its `t_s` from here. Generated sources ignore it.
+  virtual void start(std::chrono::steady_clock::time_point /*episode_start*/) {}
+  /// Appends what the source has to say for the episode's log since the
+  /// last call (a message refused and why, the stream starting or ending).
+  virtual void take_notes(std::vector<std::string>& /*notes*/) {}
 
   [[nodiscard]] const std::optional<OperatorFeedback>& last_feedback() const noexcept { return last_feedback_; }
   /// When the last feedback came [s] (NaN before any).
@@ -947,6 +954,8 @@ class FaultInjector final : public OperatorSource {
   }
 
   [[nodiscard]] bool finished(double t_s) const override { return inner_->finished(t_s); }
+  void start(std::chrono::steady_clock::time_point episode_start) override { inner_->start(episode_start); }
+  void take_notes(std::vector<std::string>& notes) override { inner_->take_notes(notes); }
 
   /// Every fault start and end so far, in order.
   [[nodiscard]] const std::vector<FaultEvent>& events() const noexcept { return events_; }

@@ -231,6 +231,8 @@ class ReplayRecorder final : public OperatorSource {
     inner_->feedback(t_s, fb);
   }
   [[nodiscard]] bool finished(double t_s) const override { return inner_->finished(t_s); }
+  void start(std::chrono::steady_clock::time_point episode_start) override { inner_->start(episode_start); }
+  void take_notes(std::vector<std::string>& notes) override { inner_->take_notes(notes); }
 
   [[nodiscard]] std::size_t recorded() const noexcept { return recorded_; }
   /// False once a write failed.

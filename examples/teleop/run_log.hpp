@@ -271,7 +271,7 @@ inline std::string ticks_csv_header() {
   return h;
 }
 
-enum class EventKind : std::uint8_t { fsm, fault, contact, grasp, task };
+enum class EventKind : std::uint8_t { fsm, fault, contact, grasp, task, link };
 
 constexpr std::string_view to_string(EventKind kind) noexcept {
   switch (kind) {
@@ -280,6 +280,7 @@ constexpr std::string_view to_string(EventKind kind) noexcept {
     case EventKind::contact: return "contact";
     case EventKind::grasp: return "grasp";
     case EventKind::task: return "task";
+    case EventKind::link: return "link";
   }
   return "unknown";
 }
