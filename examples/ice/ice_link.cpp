@@ -414,7 +414,8 @@ void KinovaArmLink::Impl::run() {
   const auto period = ms(config.link_period_ms), stale_after = ms(config.command_stale_ms),
              retry_after = ms(config.retry_after_ms), frozen_after = ms(config.state_frozen_ms);
   Command latest;
-  bool have_command = false, late_noted = false;
+  bool have_command = false, late_noted = false, zero_latched = false;
+  clock::time_point last_period_at = clock::now();
   bool faulted[2] = {false, false};
   clock::time_point retry_at[2] = {}, zero_again_at[2] = {};
   // What the arm said last: its angles (readings are unwrapped against them)
@@ -451,6 +452,22 @@ void KinovaArmLink::Impl::run() {
     const bool fresh = have_command && sent_at - latest.at <= stale_after;
     if (have_command && !fresh && !late_noted) push_note(notes, "the controller's command is late: zero speeds sent");
     late_noted = have_command && !fresh;
+    // Once zeroed for a late command the arms stay at zero, and no state is
+    // handed on (the controller stops on the state's age), until the
+    // controller itself commands zero: resuming its old speed would be a
+    // step the arm was never braked into.
+    // So does a stall of the link itself (the whole process stopped): the arm's
+    // own watchdog may have stopped it meanwhile.
+    if ((have_command && !fresh) || (have_command && sent_at - last_period_at > stale_after)) {
+      if (!zero_latched && fresh) push_note(notes, "the link stalled: zero speeds until the controller commands zero");
+      zero_latched = true;
+    }
+    last_period_at = sent_at;
+    if (zero_latched && fresh && latest.qd[0].isZero(0.0) && latest.qd[1].isZero(0.0)) {
+      zero_latched = false;
+      push_note(notes, "the controller commands zero again: its commands go out");
+    }
+    const bool command_out = fresh && !zero_latched;
 
     for (int arm = 0; arm < 2; ++arm) {  // the grippers, asynchronously: a slow gripper never holds the arms up
       const bool wish = gripper_closed[arm].load(std::memory_order_relaxed);
@@ -490,7 +507,7 @@ void KinovaArmLink::Impl::run() {
       }
       const char* call = "moveJointsWithSpeed";
       try {
-        to_wire_speeds(fresh && !faulted[arm] ? latest.qd[arm] : Vec7::Zero().eval(), speeds.jointSpeeds.data(),
+        to_wire_speeds(command_out && !faulted[arm] ? latest.qd[arm] : Vec7::Zero().eval(), speeds.jointSpeeds.data(),
                        config.units.speeds);
         calls.fetch_add(1, std::memory_order_relaxed);
         arms[arm]->moveJointsWithSpeed(speeds);
@@ -510,8 +527,8 @@ void KinovaArmLink::Impl::run() {
           timestamps_unset_noted = true;
         } else if (joints.timestamp != last_timestamp[arm]) {
           last_timestamp[arm] = joints.timestamp;
-          timestamp_changed_at[arm] = sent_at;
-        } else if (sent_at - timestamp_changed_at[arm] > frozen_after) {
+          timestamp_changed_at[arm] = clock::now();  // the reply's time: a stall of ours is not the arm's
+        } else if (clock::now() - timestamp_changed_at[arm] > frozen_after) {
           throw std::runtime_error("refused reply: TJoints.timestamp has not changed for " +
                                    std::to_string(static_cast<int>(config.state_frozen_ms)) + " ms (a frozen state)");
         }
@@ -541,7 +558,7 @@ void KinovaArmLink::Impl::run() {
     }
     reading.gripper_left = gripper_closed[0].load() ? 1.0 : 0.0;  // not measured over Ice: the command
     reading.gripper_right = gripper_closed[1].load() ? 1.0 : 0.0;
-    if (complete) state.publish(reading);
+    if (complete && !zero_latched) state.publish(reading);
   }
   send_zero_once();
   for (int arm = 0; arm < 2; ++arm)  // an asynchronous gripper call must not outlive its counter

@@ -12,7 +12,8 @@
 //   states come back (getJointsState). A late or failed call is a link fault:
 //   no state is handed out (the controller stops on the state's age) and
 //   the arm is tried again only after `retry_after_ms` — never a retry storm.
-//   Zero speeds go to both arms when the link closes.
+//   A command that comes late zeroes the arms until the controller commands
+//   zero itself. Zero speeds go to both arms when the link closes.
 // - KinovaArmServers: duet's simulated arms served as two KinovaArm
 //   components, so the reference system's tools (or any Ice client) can
 //   drive them; a refused command stops the arm and is noted.
