@@ -95,7 +95,6 @@ struct IceOperatorSource::Impl {
   SpscQueue<Received, 2048> queue;  // the dispatch thread → the loop
   SpscQueue<Note, 256> notes;       // the dispatch thread → the loop
   std::vector<std::string> loop_notes;  // the loop's own
-  std::atomic<std::uint64_t> received{0}, refused{0};
   bool dropped_noted = false;                // dispatch thread only
   VrController controllers[2];               // dispatch thread only: the latest sendControllers
   std::optional<clock::time_point> controllers_at;  // dispatch thread only: when they came
@@ -119,7 +118,6 @@ struct IceOperatorSource::Impl {
   Ice::CommunicatorHolder communicator;
 
   void on_poses(clock::time_point at, const VrPose& head, const VrPose& left, const VrPose& right) noexcept {
-    received.fetch_add(1, std::memory_order_relaxed);
     Received r;
     r.at = at;
     auto sample = to_operator_sample(head, left, right, controllers[0], controllers[1], config.mapping);
@@ -138,7 +136,6 @@ struct IceOperatorSource::Impl {
     if (sample) {
       r.sample.sample = *sample;
     } else {
-      refused.fetch_add(1, std::memory_order_relaxed);
       r.sample.sample = refused_sample();  // the controller stops both arms on it
       std::snprintf(r.refusal.text.data(), r.refusal.text.size(), "refused sendPoses: %s",
                     sample.error().text().c_str());
@@ -149,7 +146,6 @@ struct IceOperatorSource::Impl {
     }
   }
   void on_controllers(clock::time_point at, const VrController& left, const VrController& right) noexcept {
-    received.fetch_add(1, std::memory_order_relaxed);
     controllers[0] = left;  // applied with the next poses (≤ one frame later)
     controllers[1] = right;
     controllers_at = at;
@@ -318,8 +314,6 @@ void IceOperatorSource::take_notes(std::vector<std::string>& notes) {
   for (std::string& n : impl_->loop_notes) notes.push_back(std::move(n));
   impl_->loop_notes.clear();
 }
-std::uint64_t IceOperatorSource::received() const noexcept { return impl_->received.load(); }
-std::uint64_t IceOperatorSource::refused() const noexcept { return impl_->refused.load(); }
 
 // ---------------------------------------------------------------------------
 // The front-end's publisher
@@ -394,7 +388,6 @@ struct KinovaArmLink::Impl {
   std::atomic<bool> gripper_closed[2] = {false, false};  // the loop's wish; the link makes it so
   SpscQueue<Note, 256> notes;                // the link → the loop
   std::atomic<bool> stop{false};
-  std::atomic<std::uint64_t> calls{0}, failures{0};
   std::thread thread;
   // Last, so destroyed first (after the thread has been joined).
   Ice::CommunicatorHolder communicator;
@@ -474,7 +467,6 @@ void KinovaArmLink::Impl::run() {
       if (faulted[arm] || gripper_pending[arm].load() != 0 || gripper_sent[arm] == wish) continue;
       gripper_pending[arm] = 1;
       gripper_sent[arm] = wish;
-      calls.fetch_add(1, std::memory_order_relaxed);
       std::atomic<int>* pending = &gripper_pending[arm];
       const auto done = [pending] { pending->store(0); };
       const auto failed = [pending](std::exception_ptr) { pending->store(2); };
@@ -487,7 +479,6 @@ void KinovaArmLink::Impl::run() {
     }
     for (int arm = 0; arm < 2; ++arm)
       if (gripper_pending[arm].load() == 2) {  // failed: noted, and tried again next period
-        failures.fetch_add(1, std::memory_order_relaxed);
         push_note(notes, std::string(arm_names[arm]) + " arm: the gripper call failed; trying again");
         gripper_sent[arm].reset();
         gripper_pending[arm] = 0;
@@ -509,10 +500,8 @@ void KinovaArmLink::Impl::run() {
       try {
         to_wire_speeds(command_out && !faulted[arm] ? latest.qd[arm] : Vec7::Zero().eval(), speeds.jointSpeeds.data(),
                        config.units.speeds);
-        calls.fetch_add(1, std::memory_order_relaxed);
         arms[arm]->moveJointsWithSpeed(speeds);
         call = "getJointsState";
-        calls.fetch_add(1, std::memory_order_relaxed);
         const RoboCompKinovaArm::TJoints joints = arms[arm]->getJointsState();
         std::array<WireJoint, arm_joints> wire{};
         const std::size_t n = std::min(joints.joints.size(), wire.size());
@@ -543,7 +532,6 @@ void KinovaArmLink::Impl::run() {
           complete = false;
         }
       } catch (const std::exception& e) {
-        failures.fetch_add(1, std::memory_order_relaxed);
         if (!faulted[arm])
           push_note(notes, std::string(arm_names[arm]) + " arm: " + call + " failed: " + describe(e) +
                                "; zero speeds, no state until it answers (next attempt in " +
@@ -627,8 +615,6 @@ void KinovaArmLink::send_gripper(Side side, double closing) noexcept {
 
 bool KinovaArmLink::read(DualJointState<7>& out) noexcept { return impl_->state.read(out); }
 void KinovaArmLink::take_notes(std::vector<std::string>& notes) { drain_notes(impl_->notes, notes); }
-std::uint64_t KinovaArmLink::calls() const noexcept { return impl_->calls.load(); }
-std::uint64_t KinovaArmLink::failures() const noexcept { return impl_->failures.load(); }
 
 // ---------------------------------------------------------------------------
 // The served arms

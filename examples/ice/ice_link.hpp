@@ -57,10 +57,6 @@ class IceOperatorSource final : public teleop::OperatorSource {
   [[nodiscard]] bool finished(double) const override { return false; }  // a live stream ends when the episode does
   void take_notes(std::vector<std::string>& notes) override;
 
-  /// Messages received and refused so far (every thread may read them).
-  [[nodiscard]] std::uint64_t received() const noexcept;
-  [[nodiscard]] std::uint64_t refused() const noexcept;
-
   struct Impl;
 
  private:
@@ -89,10 +85,6 @@ class KinovaArmLink {
   bool read(DualJointState<7>& out) noexcept;
   /// Faults and recoveries since the last call, for the episode's log.
   void take_notes(std::vector<std::string>& notes);
-
-  /// Calls made, and calls that failed or came late, so far.
-  [[nodiscard]] std::uint64_t calls() const noexcept;
-  [[nodiscard]] std::uint64_t failures() const noexcept;
 
   struct Impl;
 

@@ -19,15 +19,16 @@
 #include <cstddef>
 #include <cstdint>
 #include <expected>
-#include <numbers>
 #include <string>
 
 #include <Eigen/Core>
 
+#include "kinova/kortex_logic.hpp"  // Kinova's units: degrees, and unwrapping them
+
 namespace duet::ice {
 
 inline constexpr int arm_joints = 7;
-inline constexpr double rad_per_deg = std::numbers::pi / 180.0;
+using kortex::rad_per_deg;
 
 /// The units of a KinovaArm component's angles and speeds.
 enum class AngleUnit : std::uint8_t { deg, rad };
@@ -37,12 +38,6 @@ struct WireUnits {
 };
 constexpr double to_rad(AngleUnit unit) noexcept { return unit == AngleUnit::deg ? rad_per_deg : 1.0; }
 
-/// `angle_rad` moved by whole turns to the one nearest `reference_rad`
-/// (ties go down); NaN stays NaN.
-inline double nearest_turn(double angle_rad, double reference_rad) noexcept {
-  const double turn = 2.0 * std::numbers::pi;
-  return angle_rad - turn * std::ceil((angle_rad - reference_rad) / turn - 0.5);
-}
 
 /// Why a KinovaArm message is refused.
 struct ArmMessageError {
@@ -84,8 +79,9 @@ inline std::expected<ArmReading, ArmMessageError> to_arm_reading(
     if (w.id != j && !ids_unset) return std::unexpected(ArmMessageError{"id", j, "out of order"});
     if (!std::isfinite(w.angle_deg)) return std::unexpected(ArmMessageError{"angle", j, "not finite"});
     if (!std::isfinite(w.velocity_deg_s)) return std::unexpected(ArmMessageError{"velocity", j, "not finite"});
-    const double q = to_rad(unit) * static_cast<double>(w.angle_deg);
-    out.q_rad[j] = nearest_turn(q, previous_rad ? (*previous_rad)[j] : 0.0);
+    const double reported_deg = static_cast<double>(w.angle_deg) * (to_rad(unit) / rad_per_deg);
+    const double reference_deg = previous_rad ? kortex::deg_from_rad((*previous_rad)[j]) : 0.0;
+    out.q_rad[j] = kortex::rad_from_deg(kortex::unwrap_deg(reported_deg, reference_deg));
     out.qd_rad_s[j] = to_rad(unit) * static_cast<double>(w.velocity_deg_s);
   }
   return out;

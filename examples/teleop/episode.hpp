@@ -278,8 +278,9 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   DualJointState<7> state;
   // A driver on the wall clock (over a network) runs in real time, and its
   // first state may take a moment: the operator's script starts from it.
-  const bool wall_clock = !driver.capabilities().simulated || request.source == "ice";
-  if (!driver.capabilities().simulated) {
+  const bool simulated_driver = driver.capabilities().simulated;
+  const bool wall_clock = !simulated_driver || request.source == "ice";
+  if (!simulated_driver) {
     const auto give_up = clock::now() + std::chrono::seconds(5);
     while (!driver.read_state(state))
       if (clock::now() > give_up) return std::unexpected(std::string("no joint state from the arms within 5 s"));
@@ -335,7 +336,7 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   const auto wall_start = clock::now();
   // Simulated drivers stamp in their own time from 0; a driver on the wall
   // clock stamps in steady_clock's, and the loop's time is then the wall's.
-  const clock::time_point t0 = driver.capabilities().simulated ? clock::time_point{} : wall_start;
+  const clock::time_point t0 = simulated_driver ? clock::time_point{} : wall_start;
   source->start(wall_start);
   std::vector<std::string> notes;
   OperatorSample last_sample;  // the operator's last sample, for the release at the end
@@ -350,7 +351,7 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
     // controller stops on its age). A wall-clock state measured after this
     // tick's nominal time counts as received at it: no younger than it is.
     if (driver.read_state(state))
-      (void)controller->set_robot_state(driver.capabilities().simulated ? now : std::min(state.stamp, now),
+      (void)controller->set_robot_state(simulated_driver ? now : std::min(state.stamp, now),
                                         state.q_left, state.q_right);
     arrived.clear();
     source->poll(t, arrived);
@@ -483,7 +484,7 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
         summary.timeout = Driver::judges_task && request.duration_s <= 0.0 && !stop_requested.load();
         finished = true;
       }
-      if (finished && (driver.capabilities().simulated || at_rest)) break;
+      if (finished && (simulated_driver || at_rest)) break;
       if (finished) {
         winding_down = true;
         wind_down_until_s = t + fault_reaction_s(lab) + 0.5;
