@@ -31,3 +31,16 @@ if(TARGET duet_ice)
   target_compile_definitions(bench_ice_roundtrip PRIVATE
     DUET_BENCH_LAB_CONFIG="${PROJECT_SOURCE_DIR}/examples/config/dual_arm_gen3.json")
 endif()
+
+# The clouds' wire codec (examples/perception/cloud_codec.hpp, libzstd) against
+# the reference system's plain 72-bit points and, when installed, Google's
+# Draco (Debian's libdraco-dev): a plain program printing one table.
+find_package(zstd REQUIRED)
+add_executable(bench_cloud_codec bench_cloud_codec.cpp)
+target_link_libraries(bench_cloud_codec PRIVATE duet::duet zstd::libzstd_shared)
+target_include_directories(bench_cloud_codec PRIVATE "${PROJECT_SOURCE_DIR}/examples")
+find_package(draco QUIET)
+if(TARGET draco::draco)
+  target_link_libraries(bench_cloud_codec PRIVATE draco::draco)
+  target_compile_definitions(bench_cloud_codec PRIVATE DUET_BENCH_WITH_DRACO)
+endif()

@@ -15,8 +15,12 @@ if(DUET_HAVE_BULLET)
   add_executable(duet-teleop teleop/duet_teleop.cpp)
   target_include_directories(duet-teleop PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(duet-teleop PRIVATE duet::duet duet::bullet CLI11::CLI11 nlohmann_json::nlohmann_json)
+  # The clouds' wire codec (--cloud reports each fused cloud's size on the wire): libzstd.
+  find_package(zstd REQUIRED)
+  target_link_libraries(duet-teleop PRIVATE zstd::libzstd_shared)
   target_compile_definitions(duet-teleop PRIVATE
     DUET_TELEOP_DEFAULT_CONFIG="${CMAKE_CURRENT_SOURCE_DIR}/config/dual_arm_gen3.json"
+    DUET_TELEOP_DEFAULT_PERCEPTION_CONFIG="${CMAKE_CURRENT_SOURCE_DIR}/config/perception.json"
     DUET_TELEOP_PLOT_SCRIPT="${PROJECT_SOURCE_DIR}/scripts/plot_run.sh")
 endif()
 

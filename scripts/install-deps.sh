@@ -15,6 +15,8 @@ packages=(
   libfcl-dev nlohmann-json3-dev
   # the teleop app: the Bullet simulator, its command line, its plots
   libbullet-dev libcli11-dev gnuplot-nox
+  # the perception pipeline: the clouds' wire codec (zstd)
+  libzstd-dev
   # the reference system's middleware: ZeroC Ice 3.7 and IceStorm (duet-teleop's
   # --source ice, its KinovaArm drivers and servers, the fake front-end, the
   # loopback tests)

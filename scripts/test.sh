@@ -10,17 +10,21 @@ bash scripts/install-deps.sh
 # its 10^4-episode fuzzer, the allocation counter, kinematics against KDL,
 # collision, the reference Gen3, the packaging tests, the loader's libFuzzer
 # run, the simulator, the task scenes, and duet-teleop episodes judged by
-# the run-folder checker, the drivers' logic (emulated Gen3, Kortex), and the
-# reference system's middleware over loopback (IceStorm, the fake front-end,
-# served KinovaArm arms). (bench_ik, bench_collision, bench_controller and bench_ice_roundtrip
-# are built by `cmake --build --preset release`, not here: CI runs none.)
+# the run-folder checker, the drivers' logic (emulated Gen3, Kortex), the
+# simulated sensors and the clouds' synchronisation with the arms, --cloud
+# episodes, the wire decoder's libFuzzer run, and the reference system's
+# middleware over loopback (IceStorm, the fake front-end, served KinovaArm
+# arms). (bench_ik, bench_collision, bench_controller, bench_ice_roundtrip and
+# bench_cloud_codec are built by `cmake --build --preset release`, not here:
+# CI runs none.)
 cmake --preset release
 cmake --build --preset release-ci
 ctest --preset release-ci
 # The unit tests of input, state and the controller under AddressSanitizer
 # and UndefinedBehaviorSanitizer (clang 19): the model, IK, time, safety,
-# control and configuration tests run here only, and the controller's tick
-# (kinematics, resolved-rate step, damper, distances) with its fuzzer. At
+# control, configuration, perception and wire-codec tests run here only, and
+# the controller's tick (kinematics, resolved-rate step, damper, distances)
+# with its fuzzer. At
 # -O1 -g1 to keep the build short, and with EIGEN_MALLOC_ALREADY_ALIGNED=1:
 # ASan otherwise makes Eigen switch to its hand-made aligned malloc, while
 # KDL, built without ASan, frees Eigen's memory with free() (a bad-free in

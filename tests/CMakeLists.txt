@@ -56,6 +56,14 @@ find_package(Threads REQUIRED)
 target_link_libraries(test_spsc PRIVATE Threads::Threads)
 duet_add_test(test_no_alloc test_no_alloc.cpp)
 duet_add_test(test_reference_gen3 test_reference_gen3.cpp)
+# The perception pipeline (include/duet/perception) against closed forms and
+# brute force; the clouds' wire codec (examples/perception: quantised
+# positions and colours through libzstd, Debian's libzstd-dev).
+duet_add_test(test_perception test_perception.cpp)
+find_package(zstd REQUIRED)
+duet_add_test(test_cloud_codec TIMEOUT 300 test_cloud_codec.cpp test_cloud_pipeline.cpp)
+target_include_directories(test_cloud_codec PRIVATE "${PROJECT_SOURCE_DIR}/examples")
+target_link_libraries(test_cloud_codec PRIVATE zstd::libzstd_shared)
 
 # duet-inspect's exit codes and JSON, for good and bad input, by running the
 # binary (a CMake script: string(JSON) parses what it prints).
@@ -88,7 +96,13 @@ if(DUET_CLANG_FOR_FUZZING)
            COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DSECONDS=60
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run_fuzzer.cmake
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-  set_tests_properties(fuzz_urdf_loader PROPERTIES TIMEOUT 900)
+  # The wire codec's decoder, fed anything (tests/fuzz/fuzz_cloud_decoder.cpp).
+  add_test(NAME fuzz_cloud_decoder
+           COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DSECONDS=30 -DTARGET=fuzz_cloud_decoder
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run_fuzzer.cmake
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  # One at a time: both build the fuzz preset in the same folder.
+  set_tests_properties(fuzz_urdf_loader fuzz_cloud_decoder PROPERTIES TIMEOUT 900 RESOURCE_LOCK fuzz_preset)
 else()
   message(WARNING "clang++-19 not found: the fuzz test is not registered (scripts/install-deps.sh installs it)")
 endif()
@@ -135,10 +149,15 @@ if(DUET_HAVE_BULLET)
   duet_add_test(test_drivers TIMEOUT 600 test_emulated_gen3.cpp test_kortex_logic.cpp)
   target_include_directories(test_drivers PRIVATE ${DUET_EXAMPLES_DIR})
   target_link_libraries(test_drivers PRIVATE duet::bullet)
+  # The simulated sensors (examples/sim/sim_sensors.hpp): the LiDAR, the 360°
+  # image and the stereo depth grid cast in a Bullet scene, against closed forms.
+  duet_add_test(test_sim_sensors TIMEOUT 600 test_sim_sensors.cpp test_cloud_twin.cpp)
+  target_include_directories(test_sim_sensors PRIVATE ${DUET_EXAMPLES_DIR})
+  target_link_libraries(test_sim_sensors PRIVATE duet::bullet)
 endif()
 # Whole episodes of the app, judged by the checker (test_teleop_run.cmake).
 if(TARGET duet-teleop)
-  foreach(mode tasks adversarial faults kinematic)
+  foreach(mode tasks adversarial faults kinematic cloud)
     add_test(NAME teleop_${mode}
              COMMAND ${CMAKE_COMMAND} -DAPP=$<TARGET_FILE:duet-teleop> -DCHECK=$<TARGET_FILE:duet-check-run>
                      -DWORK=${CMAKE_CURRENT_BINARY_DIR}/teleop_${mode} -DMODE=${mode}

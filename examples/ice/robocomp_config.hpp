@@ -12,6 +12,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "json_section.hpp"
+
 #include "ice/kinova_message.hpp"
 #include "ice/vr_message.hpp"
 
@@ -123,14 +125,9 @@ inline std::expected<RoboCompConfig, std::string> parse_robocomp_config(const nl
 
 /// A file holding {"robocomp": {…}} (examples/config/robocomp.json).
 inline std::expected<RoboCompConfig, std::string> load_robocomp_config(const std::filesystem::path& file) {
-  std::ifstream in(file);
-  if (!in) return std::unexpected(file.string() + ": cannot be read");
-  const nlohmann::json root = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (root.is_discarded()) return std::unexpected(file.string() + ": not JSON");
-  if (!root.is_object()) return std::unexpected(file.string() + ": not a JSON object");
-  for (const auto& [key, value] : root.items())
-    if (key != "robocomp") return std::unexpected(file.string() + ": " + key + ": unknown key (only \"robocomp\")");
-  auto config = parse_robocomp_config(root.contains("robocomp") ? root["robocomp"] : nlohmann::json());
+  auto section = read_json_section(file, "robocomp");
+  if (!section) return std::unexpected(section.error());
+  auto config = parse_robocomp_config(*section);
   if (!config) return std::unexpected(file.string() + ": " + config.error());
   return config;
 }

@@ -119,6 +119,9 @@ class BulletDriver {
   static constexpr bool judges_task = true;  ///< the scene's success test means something here
   [[nodiscard]] const TaskScene& scene() const noexcept { return *p_->scene; }
   [[nodiscard]] double time_s() const noexcept { return p_->world.time_s(); }
+  /// The world and the robot, for sensors that look at them (--cloud).
+  [[nodiscard]] btMultiBodyDynamicsWorld& world() noexcept { return p_->world.world(); }
+  [[nodiscard]] const BulletRobot& robot() const noexcept { return *p_->robot; }
 
  private:
   struct Parts {

@@ -7,6 +7,7 @@
 //   duet-teleop --source replay --replay session.txt
 //   duet-teleop --source ice --driver sim-ice --duration 60   # the reference system's VR front-end
 //   duet-teleop --serve-arms                                  # the sim's arms as KinovaArm components
+//   duet-teleop --task cubes --cloud                          # the rig's sensors and the fused clouds
 //
 // Prints a table beside the study's Table 4, the controller's tick timings
 // and every safety event, and writes a run folder (examples/teleop/RUN_FOLDER.md).
@@ -24,6 +25,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "perception/perception_config.hpp"
 #include "teleop/episode.hpp"
 #if DUET_WITH_ICE
 #include "ice/serve_arms.hpp"
@@ -76,7 +78,8 @@ int main(int argc, char** argv) {
   std::string out_dir = default_run_folder();
   std::string seed_text = "1";
   int reps = 1;
-  bool realtime = false, quiet = false, no_plots = false;
+  bool realtime = false, quiet = false, no_plots = false, cloud = false;
+  std::string perception_file = DUET_TELEOP_DEFAULT_PERCEPTION_CONFIG;
   double duration_s = 0.0;
   std::vector<std::string> fault_texts;
   app.add_option("--config", config_file, "the lab configuration (JSON)")->check(CLI::ExistingFile);
@@ -109,6 +112,11 @@ int main(int argc, char** argv) {
                                           "10 s after the operator's script ends)");
   app.add_flag("--quiet", quiet, "print only the table");
   app.add_flag("--no-plots", no_plots, "skip the PNG plots");
+  app.add_flag("--cloud", cloud,
+               "simulate the rig's LiDAR, 360° camera and stereo camera (driver sim) and write the fused clouds "
+               "to each episode's folder (clouds.csv, clouds/*.ply, cloud-above.png, cloud-side.png)");
+  app.add_option("--perception", perception_file, "the rig's sensor extrinsics and the pipeline's limits (JSON)")
+      ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
 
   std::vector<Task> tasks;
@@ -157,6 +165,15 @@ int main(int argc, char** argv) {
     auto loaded = duet::ice::load_robocomp_config(robocomp_file);
     if (!loaded) return std::cerr << "duet-teleop: --robocomp " << loaded.error() << "\n", 1;
     robocomp = *loaded;
+  }
+  std::optional<duet::perception::CloudPipelineConfig> cloud_config;
+  if (cloud) {
+    if (driver != "sim") return std::cerr << "duet-teleop: --cloud needs --driver sim (its sensors are simulated)\n", 2;
+    duet::perception::CloudPipelineConfig defaults;
+    defaults.stereo_intrinsics = rig_stereo_intrinsics();
+    auto loaded = duet::perception::load_perception_config(perception_file, defaults);
+    if (!loaded) return std::cerr << "duet-teleop: --perception " << loaded.error() << "\n", 1;
+    cloud_config = *loaded;
   }
   if (source == "ice" && duration_s <= 0.0)
     return std::cerr << "duet-teleop: --source ice needs --duration (a live stream has no end of its own)\n", 2;
@@ -224,7 +241,7 @@ int main(int argc, char** argv) {
       EpisodeRequest request{.task = tasks[t], .seed = seed + static_cast<std::uint64_t>(rep), .rep = rep,
                              .source = source, .driver = driver, .replay_file = replay_file,
                              .record_file = record_file, .faults = faults, .realtime = realtime,
-                             .duration_s = duration_s, .robocomp = robocomp};
+                             .duration_s = duration_s, .robocomp = robocomp, .cloud = cloud_config};
       if (!quiet) {
         const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
         const double eta = done > 0 ? elapsed / done * (episodes - done) : 0.0;

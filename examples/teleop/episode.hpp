@@ -30,6 +30,7 @@
 
 #include "sim/bullet_driver.hpp"
 #include "sim/task_scripts.hpp"
+#include "teleop/episode_clouds.hpp"
 #include "teleop/kinematic_driver.hpp"
 #include "teleop/lab.hpp"
 #include "teleop/operator_source.hpp"
@@ -83,6 +84,9 @@ struct EpisodeRequest {
   double success_hold_s = 0.5; ///< success must hold this long (objects at rest, nothing held)
   double duration_s = 0.0;     ///< > 0: the episode ends after this long, success or not
   ice::RoboCompConfig robocomp;  ///< the middleware's endpoints (source ice, drivers sim-ice and ice)
+  /// --cloud: the rig's sensors simulated (driver sim only) and their fused
+  /// clouds written to the episode's folder (teleop/episode_clouds.hpp).
+  std::optional<perception::CloudPipelineConfig> cloud;
 };
 
 struct EpisodeSummary {
@@ -343,6 +347,16 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   bool winding_down = false;
   double wind_down_until_s = 0.0;
   const char* sides[2] = {"left", "right"};
+  std::optional<EpisodeClouds> clouds;
+  if constexpr (std::is_same_v<Driver, sim::BulletDriver>) {
+    if (request.cloud) {
+      auto made = EpisodeClouds::create(driver, *request.cloud, log->folder());
+      if (!made) return std::unexpected(made.error());
+      clouds.emplace(std::move(*made));
+    }
+  } else if (request.cloud) {
+    return std::unexpected(std::string("--cloud needs --driver sim (the sensors are simulated in its world)"));
+  }
 
   for (std::int64_t k = 0;; ++k) {
     const double t = static_cast<double>(k) * dt;
@@ -413,6 +427,8 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
     for (const sim::GraspChange& g : grasps)
       log->event(t, to_string(g.side), EventKind::grasp, (g.grasped ? "grasped " : "released ") + g.object);
     notes.clear();
+    if constexpr (std::is_same_v<Driver, sim::BulletDriver>)
+      if (clouds) clouds->after_step(t, state.q_left, state.q_right, driver.time_s(), t0, notes);
     source->take_notes(notes);
     if constexpr (requires { driver.take_notes(notes); }) driver.take_notes(notes);
     for (const std::string& note : notes) log->event(t, "", EventKind::link, note);
@@ -512,6 +528,10 @@ std::expected<EpisodeSummary, std::string> run_episode_on(Driver& driver, const 
   result.safety_events = static_cast<int>(summary.safety_events.size());
   result.extra["why"] = summary.why;
   result.extra["judged"] = summary.judged;
+  if (clouds) {
+    result.extra["clouds_fused"] = clouds->fused();
+    if (const std::string why = clouds->finish(); !why.empty()) return std::unexpected("--cloud: " + why);
+  }
   if (auto finished = log->finish(result); !finished) return std::unexpected(finished.error().what());
   return summary;
 }

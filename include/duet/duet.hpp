@@ -59,3 +59,12 @@
 #include <duet/control/output_monitor.hpp>
 #include <duet/control/penalty.hpp>
 #include <duet/control/teleop_mapping.hpp>
+
+#include <duet/perception/cloud_merge.hpp>
+#include <duet/perception/cloud_sync.hpp>
+#include <duet/perception/colourise.hpp>
+#include <duet/perception/equirectangular.hpp>
+#include <duet/perception/image.hpp>
+#include <duet/perception/pinhole.hpp>
+#include <duet/perception/point_cloud.hpp>
+#include <duet/perception/voxel_grid.hpp>

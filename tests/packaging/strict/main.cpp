@@ -90,6 +90,22 @@ void collision(const duet::UrdfDescription& description) {
   (void)damper->apply(*model, data, *robot, left, right, qd, 1e-3);
 }
 
+void perception() {
+  using namespace duet::perception;
+  PointCloud lidar_cloud, base_cloud, voxels;
+  lidar_cloud.push_back(Eigen::Vector3f(1.0f, 0.0f, 0.0f));
+  (void)append_transformed(lidar_cloud, Eigen::Isometry3d::Identity(), base_cloud);
+  ImageRgb8 image{4, 2, std::vector<Rgb8>(8)};
+  (void)colourise_equirect(base_cloud, Eigen::Isometry3d::Identity(), image, ColouriseConfig{});
+  (void)voxel_downsample(base_cloud, VoxelGridConfig{}, voxels);
+  auto K = PinholeIntrinsics::create(100.0, 100.0, 2.0, 1.0, 4, 2);
+  if (K) (void)depth_to_cloud(DepthImage{4, 2, std::vector<float>(8, 1.0f)}, image, *K, 0.1, 10.0, voxels);
+  using Clock = std::chrono::steady_clock;
+  duet::TimestampBuffer<Eigen::Matrix<double, 7, 1>, 64, Clock> left, right;
+  StampedCloud<Clock> stamped{Clock::now(), voxels};
+  (void)arms_at(left, right, stamped.capture_time).found();
+}
+
 }  // namespace
 
 void duet_strict_consumer(const char* urdf) {
@@ -101,4 +117,5 @@ void duet_strict_consumer(const char* urdf) {
     kinematics_and_solvers(*chain, Eigen::VectorXd::Zero(chain->dofs()), Eigen::Isometry3d::Identity());
   safety_and_time();
   collision(*description);
+  perception();
 }
