@@ -19,14 +19,18 @@ target_compile_definitions(duet_test_support PUBLIC
   DUET_KINOVA_REFERENCE_URDF="${DUET_KINOVA_REFERENCE_URDF}")
 
 # duet_add_test(name [TIMEOUT seconds] sources...)
+# Each test case is one CTest entry, run by its name. A name with ';' is cut
+# into several by CMake's lists, each matching no test case: with
+# `--warn NoTests` such an entry fails instead of passing without running
+# anything. (Test names use ',' instead; '[' and ']' merge entries.)
 function(duet_add_test name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "TIMEOUT" "")
   add_executable(${name} ${arg_UNPARSED_ARGUMENTS})
   target_link_libraries(${name} PRIVATE duet_test_support)
   if(arg_TIMEOUT)
-    catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT ${arg_TIMEOUT})
+    catch_discover_tests(${name} TEST_PREFIX "${name}: " EXTRA_ARGS --warn NoTests PROPERTIES TIMEOUT ${arg_TIMEOUT})
   else()
-    catch_discover_tests(${name} TEST_PREFIX "${name}: ")
+    catch_discover_tests(${name} TEST_PREFIX "${name}: " EXTRA_ARGS --warn NoTests)
   endif()
 endfunction()
 

@@ -193,7 +193,7 @@ TEST_CASE("No point of a pair moves relative to the other geometry, nor its dist
   CHECK(tightest > 0.2);  // a bound, but not a vacuous one
 }
 
-TEST_CASE("A colliding or failed pair is never safe; NaN travel is never safe", "[guard]") {
+TEST_CASE("A colliding or failed pair is never safe, NaN travel is never safe", "[guard]") {
   Robot& r = robot();
   auto guard = *duet::BrakingGuard<7>::create(r.arms, r.model, 0.015);
   r.place(Vector7::Zero(), Vector7::Zero());

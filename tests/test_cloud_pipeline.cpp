@@ -104,7 +104,7 @@ TEST_CASE("pipeline: an image of another instant is never used, even with stamps
   CHECK_FALSE(fused[0].arms.found());
 }
 
-TEST_CASE("pipeline: images older than fuse_after + max_skew are dropped; the nearest within max_skew is used",
+TEST_CASE("pipeline: images older than fuse_after + max_skew are dropped, the nearest within max_skew is used",
           "[perception][pipeline]") {
   auto p = dp::CloudPipeline::create(rig());
   REQUIRE(p);

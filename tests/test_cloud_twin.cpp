@@ -425,7 +425,7 @@ TEST_CASE("cloud twin: the arms at each cloud's capture time are the simulator's
               r.fused.size(), exact, worst_exact, interpolated, worst_interpolated, worst_chord);
 }
 
-TEST_CASE("cloud twin: the twin's arm links at the looked-up arms stand where Bullet's colliders were; other instants "
+TEST_CASE("cloud twin: the twin's arm links at the looked-up arms stand where Bullet's colliders were, other instants "
           "do not",
           "[twin]") {
   const CloudRun& r = cloud_run();

@@ -64,7 +64,7 @@ TEST_CASE("Each fault is named and leaves the reference unchanged", "[safety][va
   CHECK(check(v, 15, pose(1.5)) == CommandEvent::anchored);  // judged on its own after a reset
 }
 
-TEST_CASE("The bound is a speed: it scales with the time between samples; a long gap re-anchors", "[safety][validation]") {
+TEST_CASE("The bound is a speed: it scales with the time between samples, a long gap re-anchors", "[safety][validation]") {
   {  // the issue's case: a 1 m/s hand at 90 Hz with dropouts of 89 ms (judged by speed:
      // 0.089 m, beyond the old 0.05 m jump bound) and 111 ms (re-anchors); nothing is rejected
     Validator v;
@@ -98,7 +98,7 @@ TEST_CASE("The bound is a speed: it scales with the time between samples; a long
   }
 }
 
-TEST_CASE("A stamp from the future is rejected and locks nothing out; no overflow at the clock's ends", "[safety][validation]") {
+TEST_CASE("A stamp from the future is rejected and locks nothing out, no overflow at the clock's ends", "[safety][validation]") {
   using TP = duet::TestClock::time_point;
   Validator v;
   REQUIRE(check(v, 1000, pose(0.4)));

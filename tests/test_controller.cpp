@@ -156,8 +156,8 @@ Vector7 forward_right() {
 
 // ============================================================================ the oracle itself
 
-TEST_CASE("Oracle: KDL places every geometry on the link the model names; FCL is exact for capsules; "
-          "GJK's box error is measured; the table is where the issue puts it",
+TEST_CASE("Oracle: KDL places every geometry on the link the model names, FCL is exact for capsules, "
+          "GJK's box error is measured, the table is where the issue puts it",
           "[controller][oracle]") {
   const Rig& r = rig();
   const auto& geometries = r.model.geometries();
@@ -321,7 +321,7 @@ TEST_CASE("Tracking: 20 cm/s hand circles within 3 cm", "[controller][tracking]"
   CHECK(f.max_error < 0.03);
 }
 
-TEST_CASE("Tracking: without feed-forward the error is the first-order lag of the closed form; with it, about the "
+TEST_CASE("Tracking: without feed-forward the error is the first-order lag of the closed form, with it, about the "
           "operator delay's",
           "[controller][tracking]") {
   // Closed form: a proportional step moves the tool at K·(target − tool),
@@ -681,34 +681,34 @@ StopFigures stop_and_reengage(Fault fault) {
 }
 }  // namespace
 
-TEST_CASE("Stop: heartbeat loss stops both arms inside the envelope; held grip never re-enables; re-engage is smooth",
+TEST_CASE("Stop: heartbeat loss stops both arms inside the envelope, held grip never re-enables, re-engage is smooth",
           "[controller][stop]") {
   const StopFigures f = stop_and_reengage(Fault::heartbeat_loss);
   CHECK(f.detect_s <= 0.100 + 0.012 + 0.002);  // the 100 ms timeout after the last sample (≤ 11.1 ms before t_f)
   CHECK(f.stop_s <= 0.45);
 }
 
-TEST_CASE("Stop: dead-man release stops both arms inside the envelope; re-engage is smooth", "[controller][stop]") {
+TEST_CASE("Stop: dead-man release stops both arms inside the envelope, re-engage is smooth", "[controller][stop]") {
   const StopFigures f = stop_and_reengage(Fault::release);
   CHECK(f.detect_s <= 0.013);
   CHECK(f.stop_s <= 0.35);
 }
 
-TEST_CASE("Stop: panic squeeze stops both arms; panic back to the middle never enables; re-engage is smooth",
+TEST_CASE("Stop: panic squeeze stops both arms, panic back to the middle never enables, re-engage is smooth",
           "[controller][stop]") {
   const StopFigures f = stop_and_reengage(Fault::panic);
   CHECK(f.detect_s <= 0.013);
   CHECK(f.stop_s <= 0.35);
 }
 
-TEST_CASE("Stop: a NaN hand pose stops its arm (the other keeps following); re-engage is smooth",
+TEST_CASE("Stop: a NaN hand pose stops its arm (the other keeps following), re-engage is smooth",
           "[controller][stop]") {
   const StopFigures f = stop_and_reengage(Fault::nan_pose);
   CHECK(f.detect_s <= 0.013);
   CHECK(f.stop_s <= 0.35);
 }
 
-TEST_CASE("Stop: a 0.5 m pose jump mid-motion stops its arm; re-engaging does not move towards the old target",
+TEST_CASE("Stop: a 0.5 m pose jump mid-motion stops its arm, re-engaging does not move towards the old target",
           "[controller][stop]") {
   const StopFigures f = stop_and_reengage(Fault::pose_jump);
   CHECK(f.detect_s <= 0.013);
@@ -732,7 +732,7 @@ double tool_travel_after(const std::vector<Record>& log, int arm, double t0) {
 }  // namespace
 
 TEST_CASE("Stop: a 0.5 m pose jump behind a sample stamped in the future never moves the tool "
-          "(relative: the clutch takes it; absolute: SAFE-STOP)",
+          "(relative: the clutch takes it, absolute: SAFE-STOP)",
           "[controller][stop][hostile]") {
   // The hands are still. At 1.0 s sample A (the still pose) arrives stamped
   // 9 ms ahead (inside the tolerance), then B, honestly stamped, 0.5 m up;
@@ -782,8 +782,8 @@ TEST_CASE("Stop: a 0.5 m pose jump behind a sample stamped in the future never m
   }
 }
 
-TEST_CASE("Input: an untracked hand's NaN pose and NaN trigger leave the other arm following; "
-          "a grip outside [0, 1] is a fault, not a release",
+TEST_CASE("Input: an untracked hand's NaN pose and NaN trigger leave the other arm following, "
+          "a grip outside 0 … 1 is a fault, not a release",
           "[controller][hostile]") {
   const auto moving = [](int arm, double t) -> Eigen::Vector3d {  // a Vector3d, not an expression on a temporary
     return Eigen::Vector3d(0.0, arm == 0 ? 0.1 : -0.1, 0.1) * std::sin(2.0 * std::max(t - 0.3, 0.0));
@@ -913,7 +913,7 @@ FaultyFigures run_faulty(FaultSwitch::Mode mode, const std::function<Eigen::Vect
 }
 }  // namespace
 
-TEST_CASE("Faulty stage: a user penalty that returns NaN is caught; the commands sent stay finite and in the limits",
+TEST_CASE("Faulty stage: a user penalty that returns NaN is caught, the commands sent stay finite and in the limits",
           "[controller][faulty]") {
   const FaultyFigures f = run_faulty(FaultSwitch::nan, straight({0, 0.15, 0.15}, {0, -0.15, 0.15}, 0.15), 2.0, 0.6,
                                      "NaN, in motion");

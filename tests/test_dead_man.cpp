@@ -34,7 +34,7 @@ using duet::ArmState;
 using duet::EnablePosition;
 }  // namespace
 
-TEST_CASE("Enabling device: hysteresis, panic, jumps; a non-finite grip is a fault", "[safety][dead-man]") {
+TEST_CASE("Enabling device: hysteresis, panic, jumps, a non-finite grip is a fault", "[safety][dead-man]") {
   duet::EnablingDevice grip;
   CHECK(grip.update(0.3) == EnablePosition::released);  // below release: a real release
   CHECK(grip.update(0.5) == EnablePosition::released);  // below engage
@@ -487,7 +487,7 @@ TEST_CASE("Dead-man FSM: a fault blocks ACTIVE in every state until clear_fault(
   CHECK(t->to == ArmState::active);
 }
 
-TEST_CASE("Dead-man FSM: freshness by local receive time; bad stamps are rejected and lock nothing out; no overflow",
+TEST_CASE("Dead-man FSM: freshness by local receive time, bad stamps are rejected and lock nothing out, no overflow",
           "[safety][dead-man][fsm]") {
   using duet::HeartbeatStatus;
   {  // stamped 1000 ms, received at t = 0, then silence: stale at 1000 ms
@@ -543,7 +543,7 @@ TEST_CASE("Dead-man FSM: freshness by local receive time; bad stamps are rejecte
   }
 }
 
-TEST_CASE("Dead-man FSM: enabling needs a fresh robot state; a stream that stops ends in SAFE-STOP", "[safety][dead-man][fsm]") {
+TEST_CASE("Dead-man FSM: enabling needs a fresh robot state, a stream that stops ends in SAFE-STOP", "[safety][dead-man][fsm]") {
   Fsm fsm;
   auto now = Clock::time_point(std::chrono::seconds(10));
   fsm.robot_state_received(now - 51ms);  // older than the default 50 ms
@@ -690,7 +690,7 @@ TEST_CASE("Dead-man FSM: with reset required, only a reset after the stop ends i
 // Regressions from the hostile review (review_fsm.md D2, D3, D5–D9).
 // ---------------------------------------------------------------------------
 
-TEST_CASE("Dead-man FSM: a silent link or a robot-state dropout in IDLE de-arms; resuming never enables alone",
+TEST_CASE("Dead-man FSM: a silent link or a robot-state dropout in IDLE de-arms, resuming never enables alone",
           "[safety][dead-man][fsm]") {
   // Enabling is an operator action: after any loss of the enabling conditions
   // the operator must release fully before the arm may enable again.

@@ -283,7 +283,7 @@ TEST_CASE("Emulated Gen3: jitter never reorders commands", "[drivers][gen3]") {
   CHECK(skipped > 0);  // the jitter is there
 }
 
-TEST_CASE("Emulated Gen3: the watchdog zeroes the command when no new command arrives for command_timeout_s; "
+TEST_CASE("Emulated Gen3: the watchdog zeroes the command when no new command arrives for command_timeout_s, "
           "the velocity then decays as exp(-t/tau)",
           "[drivers][gen3]") {
   std::mt19937_64 rng(duet::test::seed() + 3);

@@ -707,7 +707,7 @@ TEST_CASE("ice: the robocomp configuration object", "[ice]") {
 // positions in [0, 360) degrees, ids sometimes left 0, speeds in rad/s for the
 // 2024 C++ component): the oracle is a search over whole turns for the angle
 // nearest the previous reading, and the closed forms of the units.
-TEST_CASE("KinovaArm readings: [0, 360) degrees unwrap to the nearest turn; unset ids; units", "[ice]") {
+TEST_CASE("KinovaArm readings: 0 … 360 degrees unwrap to the nearest turn, unset ids, units", "[ice]") {
   namespace ice = duet::ice;
   std::mt19937_64 rng(duet::test::seed() + 77);
   std::uniform_real_distribution<double> previous_deg(-700.0, 700.0), step_deg(-170.0, 170.0);

@@ -797,7 +797,7 @@ TEST_CASE("faults: each kind changes exactly the samples in its window", "[fault
 
 // ---- adversarial ----
 
-TEST_CASE("adversarial operator: into each other, the torso, the table, past reach; at most 1 m/s", "[adversarial]") {
+TEST_CASE("adversarial operator: into each other, the torso, the table, past reach, at most 1 m/s", "[adversarial]") {
   Eigen::Isometry3d left = pose({0.45, 0.25, 1.0}, Eigen::Quaterniond(Eigen::AngleAxisd(1.57, Eigen::Vector3d::UnitY())));
   Eigen::Isometry3d right = pose({0.45, -0.25, 1.0}, Eigen::Quaterniond(Eigen::AngleAxisd(1.57, Eigen::Vector3d::UnitY())));
   // The arm bases (dual_arm.urdf: left_mount / right_mount on the torso at the root).

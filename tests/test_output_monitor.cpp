@@ -444,7 +444,7 @@ TEST_CASE("Output monitor: the position reserve is the fastest stop the accelera
   CHECK(tested == 8);
 }
 
-TEST_CASE("Output monitor: outside a limit a joint may only move back in; continuous joints have none",
+TEST_CASE("Output monitor: outside a limit a joint may only move back in, continuous joints have none",
           "[control][monitor]") {
   const Robot& r = robot();
   const duet::OutputMonitorConfig config;

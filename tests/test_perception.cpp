@@ -477,7 +477,7 @@ std::vector<Eigen::Vector3d> sample_disc(const Disc& disc, double spacing) {
 
 }  // namespace
 
-TEST_CASE("A point behind a sampled disc is never painted; one clear of it is painted right", "[perception][colourise]") {
+TEST_CASE("A point behind a sampled disc is never painted, one clear of it is painted right", "[perception][colourise]") {
   std::mt19937_64 rng(duet::test::seed() + 2);
   struct Setup {
     int w, h, cell_px;

@@ -266,7 +266,7 @@ TEST_CASE("Rate limiter: full speed into a position limit stops just before it",
   }
 }
 
-TEST_CASE("Rate limiter: reset forgets the last command; NaN commands brake to rest", "[safety][rate]") {
+TEST_CASE("Rate limiter: reset forgets the last command, NaN commands brake to rest", "[safety][rate]") {
   std::mt19937_64 rng(duet::test::seed() + 4);
   auto limits = random_limits(rng);
   limits.position_min.setConstant(-10.0);  // far: this test is not about them
@@ -388,7 +388,7 @@ TEST_CASE("Tool speed cap: the tool keeps its direction and the cap, judged by f
   CHECK(qd.isZero());
 }
 
-TEST_CASE("Tool speed cap: NaN or negative speeds are typed errors; zero and infinity are caps",
+TEST_CASE("Tool speed cap: NaN or negative speeds are typed errors, zero and infinity are caps",
           "[safety][rate][tool-speed]") {
   CHECK(duet::ToolSpeedCap::create(std::nan(""), 1.0).error().what() == "max_linear_speed: out of range");
   CHECK(duet::ToolSpeedCap::create(-0.25, 1.0).error().what() == "max_linear_speed: out of range");

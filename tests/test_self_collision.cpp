@@ -248,7 +248,7 @@ TEST_CASE("Dual-arm pass: closed-form capsule distances, continuity, symmetric n
   CHECK(worst_jump <= 2 * 1.5 * 1e-3);
 }
 
-TEST_CASE("Dual-arm pass: culling never hides a near pair; NaN poses collide", "[collision]") {
+TEST_CASE("Dual-arm pass: culling never hides a near pair, NaN poses collide", "[collision]") {
   Robot& r = robot();
   std::mt19937_64 rng(duet::test::seed() + 2);
   Vector7 ql, qr;
@@ -818,7 +818,7 @@ TEST_CASE("Self-collision damper: invalid configs are typed errors, invalid run-
   CHECK(qd.allFinite());
 }
 
-TEST_CASE("Collision data: one influence distance, from the damper; data for another model is refused",
+TEST_CASE("Collision data: one influence distance, from the damper, data for another model is refused",
           "[collision][damper][config]") {
   Robot& r = robot();
   duet::SelfCollisionConfig config;

@@ -264,7 +264,7 @@ TEST_CASE("LiDAR frame: a translated and rotated base_T_lidar moves the points a
   CHECK(scan.base_T_lidar.isApprox(c.base_T_lidar));
 }
 
-TEST_CASE("LiDAR: no return, no point; nearer than min range, no point; the floor returns", "[sim_sensors][lidar]") {
+TEST_CASE("LiDAR: no return, no point, nearer than min range, no point, the floor returns", "[sim_sensors][lidar]") {
   SECTION("nothing to hit") {
     Scene scene(Shapes{}, false, false);
     duet::sim::SceneRayCaster caster(scene.world.world(), std::nullopt);
@@ -816,7 +816,7 @@ TEST_CASE("the ray caster agrees with Bullet's rayTest on the robot's and the sc
   CHECK(only_ours + only_bullet <= 0.002 * both);
 }
 
-TEST_CASE("the LiDAR and the 360° camera see both arms; timing (printed)", "[sim_sensors][timing]") {
+TEST_CASE("the LiDAR and the 360° camera see both arms, timing (printed)", "[sim_sensors][timing]") {
   RobotScene rs;
   duet::sim::SimSensorsConfig config;  // the defaults: 16 × 900 at 10 Hz, 512 × 256 at 2 Hz, 160 × 120 at 15 Hz
   config.lidar->record_hits = true;  // the default mounts: a mast across the table, facing the robot

@@ -120,7 +120,7 @@ int fewest_ticks_to_rest(double v0, double a0, double A, double J, double h) {
 }
 }  // namespace
 
-TEST_CASE("Stop profile: limits and inputs are checked; a default-constructed stop is at rest", "[safety][stop]") {
+TEST_CASE("Stop profile: limits and inputs are checked, a default-constructed stop is at rest", "[safety][stop]") {
   duet::RateLimits<7> limits;
   limits.position_min.setConstant(-1.0);
   limits.position_max.setConstant(1.0);

@@ -122,7 +122,7 @@ TEST_CASE("Lookups at the ends and across gaps never extrapolate", "[time][buffe
   CHECK(buffer.lookup(at_ms(500)).status == duet::LookupStatus::exact);
 }
 
-TEST_CASE("Equal stamps replace; bad samples and clock jumps change nothing", "[time][buffer]") {
+TEST_CASE("Equal stamps replace, bad samples and clock jumps change nothing", "[time][buffer]") {
   Buffer buffer;
   REQUIRE(buffer.insert(at_ms(10), 1.0, at_ms(10)) == duet::InsertStatus::appended);
   REQUIRE(buffer.insert(at_ms(20), 2.0, at_ms(20)) == duet::InsertStatus::appended);
@@ -324,7 +324,7 @@ TEST_CASE("ClockOffset saturates instead of overflowing", "[time][clock]") {
   }
 }
 
-TEST_CASE("TimestampBuffer: limits that could saturate are refused; far-apart stamps interpolate exactly",
+TEST_CASE("TimestampBuffer: limits that could saturate are refused, far-apart stamps interpolate exactly",
           "[time][buffer][config]") {
   for (auto big : {Clock::duration::max(), Clock::duration::max() / 4}) {
     Buffer::Config c;
