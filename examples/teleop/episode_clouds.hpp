@@ -175,21 +175,8 @@ class EpisodeClouds {
     char row[256];
     std::snprintf(row, sizeof row, "%.3f,%zu,%zu,%zu,%zu,%zu,%zu,%.3f,%.3f,%s,%s,%.2f,", capture_s, cloud.size(),
                   f.lidar_points, f.stereo_points, painted, occluded, not_in_view, f.image_skew_ms, f.stereo_skew_ms,
-                  lookup_name(f.arms.left.status), lookup_name(f.arms.right.status), bits);
+                  to_string(f.arms.left.status).data(), to_string(f.arms.right.status).data(), bits);
     csv_ << row << file << "\n";
-  }
-
-  static const char* lookup_name(LookupStatus s) noexcept {
-    switch (s) {
-      case LookupStatus::exact: return "exact";
-      case LookupStatus::interpolated: return "interpolated";
-      case LookupStatus::too_old: return "too_old";
-      case LookupStatus::too_new: return "too_new";
-      case LookupStatus::gap_too_large: return "gap_too_large";
-      case LookupStatus::empty: return "empty";
-      case LookupStatus::not_finite: return "not_finite";
-    }
-    return "unknown";
   }
 
   perception::CloudPipeline pipeline_;

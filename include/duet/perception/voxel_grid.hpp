@@ -51,8 +51,8 @@ inline constexpr double max_voxel_index = 1073741824.0;  // 2^30
   if (&in == &out) return std::unexpected(InputError{InputErrorCode::out_of_range, "out"});
   using Key = std::array<std::int32_t, 3>;
   const std::size_t n = in.size();
-  std::vector<std::pair<Key, std::uint32_t>> keyed(n);
   if (n > 0xffffffffu) return std::unexpected(InputError{InputErrorCode::out_of_range, "in"});
+  std::vector<std::pair<Key, std::uint32_t>> keyed(n);
   for (std::size_t i = 0; i < n; ++i) {
     const Eigen::Vector3f& p = in.points[i];
     if (!p.allFinite()) return std::unexpected(InputError{InputErrorCode::not_finite, "in.points", static_cast<int>(i)});

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstddef>
 #include <expected>
+#include <string_view>
 
 #include <duet/core/input_error.hpp>
 #include <duet/time/clock.hpp>
@@ -45,6 +46,19 @@ enum class LookupStatus {
   empty,          ///< no samples yet
   not_finite,     ///< the query time is NaN or ±inf (floating-point clocks)
 };
+
+constexpr std::string_view to_string(LookupStatus s) noexcept {
+  switch (s) {
+    case LookupStatus::exact: return "exact";
+    case LookupStatus::interpolated: return "interpolated";
+    case LookupStatus::too_old: return "too_old";
+    case LookupStatus::too_new: return "too_new";
+    case LookupStatus::gap_too_large: return "gap_too_large";
+    case LookupStatus::empty: return "empty";
+    case LookupStatus::not_finite: return "not_finite";
+  }
+  return "unknown";
+}
 
 template <class T, class Duration>
 struct Lookup {
