@@ -45,7 +45,7 @@ duet_add_test(test_safety test_command_validation.cpp test_dead_man.cpp test_rat
 find_package(fcl REQUIRED)
 duet_add_test(test_collision test_self_collision.cpp test_environment.cpp test_separation_bound.cpp)
 target_link_libraries(test_collision PRIVATE fcl)
-duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp test_stop_tool_speed.cpp test_guard_subset.cpp)
+duet_add_test(test_control test_teleop_mapping.cpp test_output_monitor.cpp test_braking_guard.cpp test_stop_tool_speed.cpp test_guard_subset.cpp test_tool_speed_near.cpp)
 # The controller in closed loop against a kinematic plant; FCL recomputes
 # every distance from the logged joint positions (an oracle apart from duet's
 # own closed forms).

@@ -83,7 +83,7 @@ TEST_CASE("stop_travel bounds the path the limiter's brake really travels, from 
     limits.jerk_max.setConstant(std::uniform_real_distribution<double>(20.0, 2000.0)(rng));
     auto limiter = *duet::RateLimiter<1>::create(limits, dt);
     // A reachable state: a random command stream through the limiter.
-    Eigen::Matrix<double, 1, 1> cmd, out;
+    Eigen::Matrix<double, 1, 1> cmd = Eigen::Matrix<double, 1, 1>::Zero(), out = cmd;
     const int steps = std::uniform_int_distribution<int>(1, 400)(rng);
     for (int k = 0; k < steps; ++k) {
       if (k % 37 == 0) cmd[0] = std::uniform_real_distribution<double>(-4.0, 4.0)(rng);

@@ -658,6 +658,7 @@ class DualArmController {
         probe_(limiters_[0]) {
     zero_ = JointVector::Zero(dofs_);
     settle_ = zero_;
+    probe_q_ = zero_;
     for (int arm = 0; arm < 2; ++arm) {
       q_measured_[arm] = JointVector::Zero(dofs_);
       reach_from_[arm] = reach_from_joints(robot_arm(arm));
@@ -847,45 +848,43 @@ class DualArmController {
   template <class V>
   bool within_tool_cap(int arm, const V& qd) noexcept {
     const auto& J = kin_[arm].base_J_tool;
-    // 1 % inside: the first tick of the probed stop still takes J at the
-    // tick's start, a tick before where the monitor will take it.
+    // 1 % inside: room for the rounding of the bounds below.
     constexpr double inside = 0.99;
     const double linear_cap = inside * config_.tool_speed_cap.max_linear_speed;
     const double angular_cap = inside * config_.tool_speed_cap.max_angular_speed;
-    const auto within = [&](const auto& jacobian, const auto& v) {
-      return (jacobian.template topRows<3>() * v).norm() <= linear_cap &&
-             (jacobian.template bottomRows<3>() * v).norm() <= angular_cap;
+    const auto within = [&](const ToolSpeedBound& b) { return b.linear <= linear_cap && b.angular <= angular_cap; };
+    const auto twist = [&](const auto& jacobian, const auto& v) {
+      return ToolSpeedBound{(jacobian.template topRows<3>() * v).norm(), (jacobian.template bottomRows<3>() * v).norm()};
     };
-    if (!within(J, qd)) return false;
+    if (!within(twist(J, qd))) return false;
     // Cheap first: a bound on the tool's speed over the whole stop.
     const Chain<N>& chain = robot_arm(arm);
-    const ToolSpeedBound bound = stop_tool_speed_bound(chain, reach_from_[arm], J, limiters_[arm], config_.period_s);
-    if (bound.linear <= linear_cap && bound.angular <= angular_cap) return true;
-    // Else brake a copy to rest, with J where the stop has got to: held at
-    // the start, it misses a fast wrist turning the tool while the arm stops
-    // (the fuzzer found stops 8 % over the cap that a held J had passed). A
-    // stop that has not ended after a second is not one to trust.
+    if (within(stop_tool_speed_bound(chain, reach_from_[arm], J, limiters_[arm], config_.period_s))) return true;
+    // Else brake a copy tick by tick, each tick's twist bounded from the
+    // last Jacobian taken along the stop (first the one at this tick's
+    // start, a period before the copy's first tick), and J taken again where
+    // that bound no longer shows the cap kept: held at the start, J misses a
+    // fast wrist turning the tool while the arm stops (the fuzzer found
+    // stops 8 % over the cap that a held J had passed). Once the whole-stop
+    // bound holds from a state the copy reached, every later tick keeps the
+    // cap too (the bound takes the brake's travel as the braking guard
+    // does). A stop neither at rest nor bounded after a second is not one to
+    // trust.
     probe_ = limiters_[arm];
+    const KinematicsData<N>* last_J = &kin_[arm];
     KinematicsData<N>& along = probe_kin_[arm];
-    // Once the bound above holds from a state of the probe (with J one
-    // period before it, as it asks), every later tick of this brake keeps
-    // the cap, as it would have from the tick's own state: the rest of the
-    // stop is only braked to see that it ends within the second.
-    bool bounded = false;
     for (int k = 0; k < 1000; ++k) {
       if (probe_.velocity().isZero(0.0) && probe_.acceleration().isZero(0.0)) return true;
-      if (bounded) {
-        (void)probe_.brake(settle_);
-        continue;
-      }
-      if (k > 0) compute_tool_jacobian(chain, along, probe_.position());
+      probe_q_ = probe_.position();  // the tick's start, where the monitor would take J
       (void)probe_.brake(settle_);
-      if (!within(k == 0 ? J : along.base_J_tool, settle_)) return false;
-      if (k > 0) {  // at k = 0, J is two periods behind the probe: not the bound's case
-        const ToolSpeedBound rest = stop_tool_speed_bound(chain, reach_from_[arm], along.base_J_tool, probe_,
-                                                          config_.period_s);
-        bounded = rest.linear <= linear_cap && rest.angular <= angular_cap;
+      if (!within(tool_speed_bound_near(chain, reach_from_[arm], last_J->base_J_tool, last_J->q, probe_q_, settle_))) {
+        compute_tool_jacobian(chain, along, probe_q_);
+        last_J = &along;
+        if (!within(twist(along.base_J_tool, settle_))) return false;
       }
+      if (within(stop_tool_speed_bound(chain, reach_from_[arm], last_J->base_J_tool, last_J->q, probe_q_, probe_,
+                                       config_.period_s)))
+        return true;
     }
     return false;
   }
@@ -926,6 +925,7 @@ class DualArmController {
   JointVector q_measured_[2];
   JointVector zero_;  ///< at dynamic size a temporary Zero() would allocate in the tick
   JointVector settle_;  ///< scratch: a velocity of the probe's brake (tool cap)
+  JointVector probe_q_;  ///< scratch: the probe's position at a tick's start (tool cap)
   RateLimiter<N> probe_;  ///< scratch: the limiter braked ahead (tool cap)
   Eigen::Isometry3d base_T_target_[2];
   Vector6d target_twist_[2];  ///< the target's velocity, base frame [m/s; rad/s] (feed-forward)
