@@ -257,6 +257,21 @@ void report_stop(const char* what, const StopStats& stats) {
             << stats.worst_linear << ", angular " << stats.worst_angular);
 }
 
+/// `count` seeded random chains (revolute, continuous and prismatic joints),
+/// each given to f with its KDL twin.
+template <class F>
+void for_random_chains(std::mt19937_64& rng, int count, const F& f) {
+  for (int c = 0; c < count; ++c) {
+    const auto random = duet::test::random_chain(rng, 2, 9);
+    CAPTURE(c, random.urdf);
+    auto description = duet::UrdfDescription::from_string(random.urdf);
+    REQUIRE(description);
+    auto chain = description->chain(random.base, random.tip);
+    REQUIRE(chain);
+    f(*chain, duet::test::kdl_chain_from_string(random.urdf, random.base, random.tip));
+  }
+}
+
 }  // namespace
 
 TEST_CASE("tool_speed_bound_near never falls below the true tool speed on the Gen3 arms, KDL's J(q)",
@@ -277,18 +292,12 @@ TEST_CASE("tool_speed_bound_near never falls below the true tool speed on seeded
   std::mt19937_64 rng(duet::test::seed() + 1);
   NearStats stats;
   int with_prismatic = 0;
-  for (int c = 0; c < 300; ++c) {
-    const auto random = duet::test::random_chain(rng, 2, 9);
-    CAPTURE(c, random.urdf);
-    auto description = duet::UrdfDescription::from_string(random.urdf);
-    REQUIRE(description);
-    auto chain = description->chain(random.base, random.tip);
-    REQUIRE(chain);
+  for_random_chains(rng, 300, [&](const auto& chain, const KDL::Chain& kdl) {
     bool has_prismatic = false;
-    for (int i = 0; i < chain->dofs(); ++i) has_prismatic = has_prismatic || prismatic(*chain, i);
+    for (int i = 0; i < chain.dofs(); ++i) has_prismatic = has_prismatic || prismatic(chain, i);
     with_prismatic += has_prismatic ? 1 : 0;
-    check_near(*chain, duet::test::kdl_chain_from_string(random.urdf, random.base, random.tip), rng, 40, stats);
-  }
+    check_near(chain, kdl, rng, 40, stats);
+  });
   WARN("random chains with a prismatic joint: " << with_prismatic << " of 300");
   CHECK(with_prismatic > 100);
   report_near("random chains", stats);
@@ -310,14 +319,7 @@ TEST_CASE("stop_tool_speed_bound with J at q_ref bounds every tick of the brake 
           "[tool-cap][stop][near][random]") {
   std::mt19937_64 rng(duet::test::seed() + 3);
   StopStats stats;
-  for (int c = 0; c < 100; ++c) {
-    const auto random = duet::test::random_chain(rng, 2, 9);
-    CAPTURE(c, random.urdf);
-    auto description = duet::UrdfDescription::from_string(random.urdf);
-    REQUIRE(description);
-    auto chain = description->chain(random.base, random.tip);
-    REQUIRE(chain);
-    check_stop(*chain, duet::test::kdl_chain_from_string(random.urdf, random.base, random.tip), rng, 20, 5.0, stats);
-  }
+  for_random_chains(rng, 100,
+                    [&](const auto& chain, const KDL::Chain& kdl) { check_stop(chain, kdl, rng, 20, 5.0, stats); });
   report_stop("random chains", stats);
 }
