@@ -853,10 +853,7 @@ class DualArmController {
     const double linear_cap = inside * config_.tool_speed_cap.max_linear_speed;
     const double angular_cap = inside * config_.tool_speed_cap.max_angular_speed;
     const auto within = [&](const ToolSpeedBound& b) { return b.linear <= linear_cap && b.angular <= angular_cap; };
-    const auto twist = [&](const auto& jacobian, const auto& v) {
-      return ToolSpeedBound{(jacobian.template topRows<3>() * v).norm(), (jacobian.template bottomRows<3>() * v).norm()};
-    };
-    if (!within(twist(J, qd))) return false;
+    if (!within(tool_speeds(J, qd))) return false;
     // Cheap first: a bound on the tool's speed over the whole stop.
     const Chain<N>& chain = robot_arm(arm);
     if (within(stop_tool_speed_bound(chain, reach_from_[arm], J, limiters_[arm], config_.period_s))) return true;
@@ -880,7 +877,7 @@ class DualArmController {
       if (!within(tool_speed_bound_near(chain, reach_from_[arm], last_J->base_J_tool, last_J->q, probe_q_, settle_))) {
         compute_tool_jacobian(chain, along, probe_q_);
         last_J = &along;
-        if (!within(twist(along.base_J_tool, settle_))) return false;
+        if (!within(tool_speeds(along.base_J_tool, settle_))) return false;
       }
       if (within(stop_tool_speed_bound(chain, reach_from_[arm], last_J->base_J_tool, last_J->q, probe_q_, probe_,
                                        config_.period_s)))

@@ -42,6 +42,12 @@ struct ToolSpeedBound {
   double angular = 0.0;
 };
 
+/// The tool's speeds |v| and |ω| of the twist base_J_tool·q̇, exactly.
+template <class Jacobian, class QDot>
+ToolSpeedBound tool_speeds(const Jacobian& base_J_tool, const QDot& qd) noexcept {
+  return {(base_J_tool.template topRows<3>() * qd).norm(), (base_J_tool.template bottomRows<3>() * qd).norm()};
+}
+
 namespace detail {
 template <int N, class Jacobian, class Offset>
 ToolSpeedBound stop_tool_speed_bound(const Chain<N>& chain, const typename Chain<N>::JointVector& reach_from,
@@ -116,9 +122,7 @@ template <int N, class Jacobian, class QRef, class Q, class QDot>
 ToolSpeedBound tool_speed_bound_near(const Chain<N>& chain, const typename Chain<N>::JointVector& reach_from,
                                      const Jacobian& base_J_tool_ref, const Eigen::MatrixBase<QRef>& q_ref,
                                      const Eigen::MatrixBase<Q>& q, const Eigen::MatrixBase<QDot>& qd) noexcept {
-  ToolSpeedBound bound;
-  bound.linear = (base_J_tool_ref.template topRows<3>() * qd).norm();
-  bound.angular = (base_J_tool_ref.template bottomRows<3>() * qd).norm();
+  ToolSpeedBound bound = tool_speeds(base_J_tool_ref, qd);
   double turned = 0.0;        // Σ_{j<i} |δ_j| of the revolute joints
   double speed_before = 0.0;  // Σ_{j<i} |q̇_j|
   for (int i = 0; i < chain.dofs(); ++i) {
